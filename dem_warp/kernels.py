@@ -1,0 +1,453 @@
+"""Warp kernels: wall kinematics, neighbour-list build, forces, bonds, integration.
+
+Layout (see docs/architecture.md):
+
+* particle-particle contacts use a *full* per-particle neighbour list with a
+  skin (capacity ``K`` slots per particle).  Each particle gathers the forces
+  of all its neighbours, so no atomics are needed and the result is
+  deterministic; the pair's tangential history is kept in both slots, and the
+  two copies evolve as exact negatives of each other.
+* bonds are a flat list (each bond once); ``bond_kernel`` updates bond state
+  and writes the bond's force and the torques on its two ends, which the
+  particles then gather through a CSR index.
+* walls are triangle meshes (``wp.Mesh``) in their body frame; a wall's
+  prescribed translation is applied by querying at ``x - offset``.
+"""
+import warp as wp
+
+from .laws.bond import BondParams, bond_broken, bond_increment
+from .laws.normal import PairParams, hertz_normal
+from .laws.rolling import rolling_torque_magnitude
+from .laws.tangential import mindlin_tangential
+
+MOTION_FIXED = wp.constant(0)
+MOTION_SINE = wp.constant(1)
+MOTION_VELOCITY = wp.constant(2)
+
+
+@wp.struct
+class Particles:
+    radius: wp.array(dtype=float)
+    """Radius [m], shape [N]."""
+    mass: wp.array(dtype=float)
+    """Mass [kg], shape [N]."""
+    inv_mass: wp.array(dtype=float)
+    """1/mass [1/kg], shape [N]; 0 for kinematic (fixed) particles."""
+    inv_inertia: wp.array(dtype=float)
+    """1/(2/5 m R^2) [1/(kg m^2)], shape [N]; 0 for kinematic particles."""
+    material: wp.array(dtype=int)
+    """Material id, shape [N]."""
+
+
+@wp.struct
+class Walls:
+    count: int
+    mesh: wp.array(dtype=wp.uint64)
+    """wp.Mesh ids, shape [W]."""
+    material: wp.array(dtype=int)
+    """Material id, shape [W]."""
+    motion: wp.array(dtype=int)
+    """MOTION_* kind, shape [W]."""
+    motion_vector: wp.array(dtype=wp.vec3)
+    """Sine: amplitude vector A*dir [m]; velocity: velocity [m/s]; shape [W]."""
+    frequency: wp.array(dtype=float)
+    """Sine frequency f [Hz], shape [W]."""
+    phase: wp.array(dtype=float)
+    """Sine phase phi [rad], shape [W]."""
+    start_time: wp.array(dtype=float)
+    """Time the motion starts [s], shape [W]."""
+    offset: wp.array(dtype=wp.vec3)
+    """Current translation of the wall from its mesh frame [m], shape [W]."""
+    velocity: wp.array(dtype=wp.vec3)
+    """Current wall velocity [m/s], shape [W]."""
+    sense_normal: wp.array(dtype=wp.vec3)
+    """Outward normal of the sensing face (zero vector: none), shape [W]."""
+    force: wp.array(dtype=wp.vec3)
+    """Total force of the particles on the wall this step [N], shape [W]."""
+    torque: wp.array(dtype=wp.vec3)
+    """Total torque on the wall about its frame origin this step [N m], shape [W]."""
+    impulse: wp.array(dtype=wp.vec3)
+    """Integral of ``force`` since the last sample [N s], shape [W]."""
+    face_impulse: wp.array(dtype=float)
+    """Integral of the sensing face's normal force since the last sample [N s], shape [W]."""
+
+
+@wp.struct
+class NeighborList:
+    capacity: int
+    """Slots per particle K."""
+    count: wp.array(dtype=int)
+    """Neighbours of each particle, shape [N]."""
+    index: wp.array(dtype=int)
+    """Neighbour ids, shape [N*K] (slot k of particle i at i*K+k)."""
+    shear: wp.array(dtype=wp.vec3)
+    """Tangential displacement xi of each contact [m], shape [N*K]."""
+
+
+@wp.struct
+class BondList:
+    count: int
+    i: wp.array(dtype=int)
+    """First particle of each bond, shape [B]."""
+    j: wp.array(dtype=int)
+    """Second particle of each bond, shape [B]."""
+    fn: wp.array(dtype=float)
+    """Normal bond force, compression positive [N], shape [B]."""
+    ft: wp.array(dtype=wp.vec3)
+    """Shear bond force on i [N], shape [B]."""
+    mn: wp.array(dtype=float)
+    """Twisting moment on i about n [N m], shape [B]."""
+    mt: wp.array(dtype=wp.vec3)
+    """Bending moment on i [N m], shape [B]."""
+    active: wp.array(dtype=int)
+    """1 while intact, 0 once broken, shape [B]."""
+    force_i: wp.array(dtype=wp.vec3)
+    """Total bond force on i this step [N], shape [B] (on j: -force_i)."""
+    torque_i: wp.array(dtype=wp.vec3)
+    """Bond torque on i this step [N m], shape [B]."""
+    torque_j: wp.array(dtype=wp.vec3)
+    """Bond torque on j this step [N m], shape [B]."""
+    particle_start: wp.array(dtype=int)
+    """CSR start of each particle's bond entries, shape [N+1]."""
+    particle_entry: wp.array(dtype=int)
+    """CSR entries 2*bond + side (side 0: particle is i, 1: particle is j), shape [2B]."""
+    broken_count: wp.array(dtype=int)
+    """Bonds broken so far, shape [1]."""
+
+
+@wp.struct
+class Probes:
+    count: int
+    center: wp.array(dtype=wp.vec3)
+    """Probe centres [m], shape [P]."""
+    radius: float
+    """Radius of the spherical measurement volume [m]."""
+    particle_probe: wp.array(dtype=int)
+    """Probe that holds each particle's centre (-1: none), shape [N]."""
+    moment_impulse: wp.array(dtype=wp.mat33)
+    """Integral over time of sum_p sum_c (lever n) (x) F [N m s], shape [P]."""
+
+
+# --------------------------------------------------------------------------- walls
+
+
+@wp.kernel
+def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls):
+    w = wp.tid()
+    t = float(time[0]) - walls.start_time[w]
+    kind = walls.motion[w]
+    off = wp.vec3(0.0)
+    vel = wp.vec3(0.0)
+    if t > 0.0:
+        if kind == MOTION_SINE:
+            om = 2.0 * wp.pi * walls.frequency[w]
+            ph = om * t + walls.phase[w]
+            off = walls.motion_vector[w] * (wp.sin(ph) - wp.sin(walls.phase[w]))
+            vel = walls.motion_vector[w] * (om * wp.cos(ph))
+        elif kind == MOTION_VELOCITY:
+            off = walls.motion_vector[w] * t
+            vel = walls.motion_vector[w]
+    walls.offset[w] = off
+    walls.velocity[w] = vel
+    walls.force[w] = wp.vec3(0.0)
+    walls.torque[w] = wp.vec3(0.0)
+
+
+@wp.kernel
+def advance_time_kernel(time: wp.array(dtype=wp.float64), dt: float):
+    time[0] = time[0] + wp.float64(dt)
+
+
+# --------------------------------------------------------------------------- neighbour list
+
+
+@wp.kernel
+def build_neighbors_kernel(
+    grid: wp.uint64,
+    x: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    query_radius: float,
+    skin: float,
+    nbr_old: NeighborList,
+    nbr_new: NeighborList,
+    overflow: wp.array(dtype=int),
+    x_ref: wp.array(dtype=wp.vec3),
+):
+    tid = wp.tid()
+    i = wp.hash_grid_point_id(grid, tid)
+    xi = x[i]
+    ri = radius[i]
+    n_old = nbr_old.count[i]
+    count = int(0)
+    query = wp.hash_grid_query(grid, xi, query_radius)
+    j = int(0)
+    while wp.hash_grid_query_next(query, j):
+        if j != i:
+            d = wp.length(x[j] - xi)
+            if d < ri + radius[j] + skin:
+                if count < nbr_new.capacity:
+                    slot = i * nbr_new.capacity + count
+                    nbr_new.index[slot] = j
+                    xi_t = wp.vec3(0.0)
+                    for k in range(n_old):
+                        if nbr_old.index[i * nbr_old.capacity + k] == j:
+                            xi_t = nbr_old.shear[i * nbr_old.capacity + k]
+                    nbr_new.shear[slot] = xi_t
+                count += 1
+    if count > nbr_new.capacity:
+        wp.atomic_max(overflow, 0, count)
+        count = nbr_new.capacity
+    nbr_new.count[i] = count
+    x_ref[i] = xi
+
+
+@wp.kernel
+def probe_membership_kernel(x: wp.array(dtype=wp.vec3), probes: Probes):
+    i = wp.tid()
+    found = int(-1)
+    r2 = probes.radius * probes.radius
+    for p in range(probes.count):
+        if wp.length_sq(x[i] - probes.center[p]) < r2:
+            found = p
+    probes.particle_probe[i] = found
+
+
+# --------------------------------------------------------------------------- bonds
+
+
+@wp.kernel
+def bond_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    omega: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    bonds: BondList,
+    params: BondParams,
+    dt: float,
+):
+    b = wp.tid()
+    if bonds.active[b] == 0:
+        return
+    i = bonds.i[b]
+    j = bonds.j[b]
+    d = x[j] - x[i]
+    dist = wp.length(d)
+    n = d / dist
+    ri = radius[i]
+    rj = radius[j]
+    # bond point on the centre line, split in the ratio of the radii
+    li = dist * ri / (ri + rj)
+    lj = dist - li
+    v_rel = v[i] - v[j] + wp.cross(omega[i] * li + omega[j] * lj, n)
+    w_rel = omega[i] - omega[j]
+    fn, ft, mn, mt = bond_increment(bonds.fn[b], bonds.ft[b], bonds.mn[b], bonds.mt[b], n, v_rel, w_rel, dt, params)
+    if bond_broken(fn, ft, mn, mt, params):
+        bonds.active[b] = 0
+        wp.atomic_add(bonds.broken_count, 0, 1)
+        fn = 0.0
+        ft = wp.vec3(0.0)
+        mn = 0.0
+        mt = wp.vec3(0.0)
+    bonds.fn[b] = fn
+    bonds.ft[b] = ft
+    bonds.mn[b] = mn
+    bonds.mt[b] = mt
+    f_i = -fn * n + ft
+    m_i = mn * n + mt
+    bonds.force_i[b] = f_i
+    bonds.torque_i[b] = m_i + wp.cross(li * n, ft)
+    bonds.torque_j[b] = -m_i + wp.cross(lj * n, ft)
+
+
+# --------------------------------------------------------------------------- forces
+
+
+@wp.kernel
+def force_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    omega: wp.array(dtype=wp.vec3),
+    f_ext: wp.array(dtype=wp.vec3),
+    particles: Particles,
+    pairs: wp.array(dtype=PairParams),
+    material_count: int,
+    gravity: wp.vec3,
+    nbr: NeighborList,
+    walls: Walls,
+    wall_shear: wp.array(dtype=wp.vec3),
+    bonds: BondList,
+    use_bonds: int,
+    probes: Probes,
+    dt: float,
+    f_out: wp.array(dtype=wp.vec3),
+    t_out: wp.array(dtype=wp.vec3),
+    roll_out: wp.array(dtype=float),
+):
+    i = wp.tid()
+    xi = x[i]
+    vi = v[i]
+    wi = omega[i]
+    ri = particles.radius[i]
+    mi = particles.mass[i]
+    mat_i = particles.material[i]
+    f = mi * gravity + f_ext[i]
+    tq = wp.vec3(0.0)
+    roll = float(0.0)
+    probe = int(-1)
+    if probes.count > 0:
+        probe = probes.particle_probe[i]
+    sig = wp.mat33(0.0)
+
+    # ---------------- particle-particle (full list, gather)
+    cap = nbr.capacity
+    for k in range(nbr.count[i]):
+        slot = i * cap + k
+        j = nbr.index[slot]
+        d = x[j] - xi
+        dist = wp.length(d)
+        rj = particles.radius[j]
+        delta = ri + rj - dist
+        if delta > 0.0 and dist > 0.0:
+            n = d / dist
+            pp = pairs[mat_i * material_count + particles.material[j]]
+            r_star = ri * rj / (ri + rj)
+            mj = particles.mass[j]
+            m_star = mi * mj / (mi + mj)
+            if particles.inv_mass[j] == 0.0:
+                m_star = mi
+            if particles.inv_mass[i] == 0.0:
+                m_star = mj
+            li = ri - 0.5 * delta
+            lj = rj - 0.5 * delta
+            v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
+            vn = wp.dot(v_rel, n)
+            fn, s_n = hertz_normal(delta, vn, pp.E_star, r_star, m_star, pp.beta)
+            v_t = v_rel - vn * n
+            ft, xi_t = mindlin_tangential(nbr.shear[slot], n, v_t, dt, delta, fn, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
+            nbr.shear[slot] = xi_t
+            fc = -fn * n + ft
+            f += fc
+            tq += wp.cross(li * n, ft)
+            roll += rolling_torque_magnitude(pp.mu_r, fn, li)
+            if probe >= 0:
+                sig += wp.outer(li * n, fc)
+        else:
+            nbr.shear[slot] = wp.vec3(0.0)
+
+    # ---------------- walls (triangle meshes, one contact per wall)
+    for w in range(walls.count):
+        hslot = i * walls.count + w
+        p_local = xi - walls.offset[w]
+        q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri)
+        touching = int(0)
+        if q.result:
+            c = wp.mesh_eval_position(walls.mesh[w], q.face, q.u, q.v)
+            d = c - p_local
+            dist = wp.length(d)
+            delta = ri - dist
+            if delta > 0.0 and dist > 0.0:
+                touching = 1
+                n = d / dist
+                pp = pairs[mat_i * material_count + walls.material[w]]
+                v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
+                vn = wp.dot(v_rel, n)
+                fn, s_n = hertz_normal(delta, vn, pp.E_star, ri, mi, pp.beta)
+                v_t = v_rel - vn * n
+                ft, xi_t = mindlin_tangential(wall_shear[hslot], n, v_t, dt, delta, fn, pp.G_star, ri, mi, pp.beta, pp.mu_s)
+                wall_shear[hslot] = xi_t
+                fc = -fn * n + ft
+                f += fc
+                tq += wp.cross(dist * n, ft)
+                roll += rolling_torque_magnitude(pp.mu_r, fn, dist)
+                if probe >= 0:
+                    sig += wp.outer(dist * n, fc)
+                # reaction on the wall, torque about its (moving) frame origin
+                wp.atomic_add(walls.force, w, -fc)
+                wp.atomic_add(walls.torque, w, wp.cross(c, -fc))
+                wp.atomic_add(walls.impulse, w, -fc * dt)
+                sn = walls.sense_normal[w]
+                if wp.length_sq(sn) > 0.0:
+                    # contact on the sensing face: particle lies outside it along sn
+                    if wp.dot(-n, sn) > 0.7071:
+                        wp.atomic_add(walls.face_impulse, w, wp.dot(fc, sn) * dt)
+        if touching == 0:
+            wall_shear[hslot] = wp.vec3(0.0)
+
+    # ---------------- bonds (gather through the CSR index)
+    if use_bonds != 0:
+        for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
+            code = bonds.particle_entry[e]
+            b = code / 2
+            if bonds.active[b] != 0:
+                fb = bonds.force_i[b]
+                if code % 2 == 0:
+                    f += fb
+                    tq += bonds.torque_i[b]
+                    if probe >= 0:
+                        j = bonds.j[b]
+                        sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), fb)
+                else:
+                    f -= fb
+                    tq += bonds.torque_j[b]
+                    if probe >= 0:
+                        j = bonds.i[b]
+                        sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), -fb)
+
+    if probe >= 0:
+        wp.atomic_add(probes.moment_impulse, probe, sig * dt)
+    f_out[i] = f
+    t_out[i] = tq
+    roll_out[i] = roll
+
+
+# --------------------------------------------------------------------------- integration
+
+
+@wp.kernel
+def integrate_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    omega: wp.array(dtype=wp.vec3),
+    f: wp.array(dtype=wp.vec3),
+    tq: wp.array(dtype=wp.vec3),
+    roll: wp.array(dtype=float),
+    particles: Particles,
+    damping: float,
+    dt: float,
+    x_ref: wp.array(dtype=wp.vec3),
+    half_skin_sq: float,
+    rebuild: wp.array(dtype=int),
+):
+    """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt.
+
+    ``damping`` is Cundall's local non-viscous damping (0 = off, as in EDEM);
+    it is only meant for quasi-static relaxation.
+    """
+    i = wp.tid()
+    im = particles.inv_mass[i]
+    vi = v[i]
+    if im > 0.0:
+        fi = f[i]
+        ti = tq[i]
+        wi = omega[i]
+        if damping > 0.0:
+            for c in range(3):
+                fi[c] = fi[c] - damping * wp.abs(fi[c]) * wp.sign(vi[c])
+                ti[c] = ti[c] - damping * wp.abs(ti[c]) * wp.sign(wi[c])
+        vi = vi + fi * (im * dt)
+        ii = particles.inv_inertia[i]
+        w_new = wi + ti * (ii * dt)
+        m_r = roll[i]
+        wl = wp.length(wi)
+        if m_r > 0.0 and wl > 0.0:
+            axis = wi / wl
+            dw = m_r * ii * dt
+            comp = wp.dot(w_new, axis)
+            if comp > 0.0:
+                w_new = w_new - wp.min(dw, comp) * axis
+        v[i] = vi
+        omega[i] = w_new
+    xi = x[i] + vi * dt
+    x[i] = xi
+    if wp.length_sq(xi - x_ref[i]) > half_skin_sq:
+        rebuild[0] = 1

@@ -1,0 +1,306 @@
+"""Model (static data), State (changes every step), Contacts, Bonds.
+
+    builder = ModelBuilder(gravity=(0, 0, -9.81))
+    soil = builder.add_material(Material("soil", 2600.0, 9.6e6, 0.27))
+    builder.set_interaction("soil", "soil", Interaction(0.25, 0.42, 0.14))
+    builder.add_particles(positions, radius=0.004, material="soil")
+    builder.add_wall(Wall("floor", *geometry.plate(...), material="soil"))
+    model = builder.finalize("cpu")
+    state = model.state()
+
+Everything is SI.  Warp arrays live on ``model.device``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from . import kernels as K
+from .errors import ConfigError, check_range
+from .laws.normal import PairParams
+from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
+
+MOTIONS = {"fixed": 0, "sine": 1, "velocity": 2}
+
+
+@dataclass
+class Motion:
+    """Prescribed translation of a wall.
+
+    kind "fixed"; "sine": x(t) = A dir sin(2 pi f t' + phi) - A dir sin(phi),
+    t' = t - start_time (so the wall starts from its mesh pose);
+    "velocity": x(t) = velocity * t'.
+    """
+
+    kind: str = "fixed"
+    amplitude: float = 0.0
+    """A [m]."""
+    direction: tuple = (1.0, 0.0, 0.0)
+    """Unit direction of the sine motion [-]."""
+    frequency: float = 0.0
+    """f [Hz]."""
+    phase: float = 0.0
+    """phi [rad]."""
+    velocity: tuple = (0.0, 0.0, 0.0)
+    """Constant velocity [m/s] (kind "velocity")."""
+    start_time: float = 0.0
+    """Time at which the motion starts [s]."""
+
+    def validate(self, key):
+        if self.kind not in MOTIONS:
+            raise ConfigError(f"{key}.kind", self.kind, f"one of {sorted(MOTIONS)}")
+        if self.kind == "sine":
+            check_range(f"{key}.amplitude", self.amplitude, 0.0)
+            check_range(f"{key}.frequency", self.frequency, 0.0, lo_open=True)
+            if np.linalg.norm(self.direction) == 0:
+                raise ConfigError(f"{key}.direction", self.direction, "a non-zero vector")
+
+    def vector(self):
+        if self.kind == "sine":
+            d = np.asarray(self.direction, dtype=float)
+            return self.amplitude * d / np.linalg.norm(d)
+        if self.kind == "velocity":
+            return np.asarray(self.velocity, dtype=float)
+        return np.zeros(3)
+
+    def offset(self, t):
+        """Host-side copy of the kernel's law (used by recorders and tests) [m]."""
+        tt = np.asarray(t, dtype=float) - self.start_time
+        vec = self.vector()
+        if self.kind == "sine":
+            ph = 2 * np.pi * self.frequency * tt + self.phase
+            s = np.where(tt > 0, np.sin(ph) - np.sin(self.phase), 0.0)
+            return s[..., None] * vec
+        if self.kind == "velocity":
+            return np.where(tt > 0, tt, 0.0)[..., None] * vec
+        return np.zeros(np.shape(tt) + (3,))
+
+
+@dataclass
+class Wall:
+    """A triangle-mesh wall (one convex body; see :mod:`dem_warp.geometry`)."""
+
+    name: str
+    vertices: np.ndarray
+    """Mesh vertices in the wall frame [m], shape [V, 3]."""
+    triangles: np.ndarray
+    """Vertex indices, shape [T, 3]."""
+    material: str | int
+    motion: Motion = field(default_factory=Motion)
+    sense_normal: tuple | None = None
+    """Outward unit normal of a sensing face; the wall then reports the normal
+    force on that face (contacts whose normal lies within 45 deg of it)."""
+    sense_area: float = 0.0
+    """Area of the sensing face [m^2] (pressure = face force / area)."""
+
+
+class ModelBuilder:
+    def __init__(self, gravity=(0.0, 0.0, -9.81)):
+        self.gravity = tuple(float(g) for g in gravity)
+        self.materials = MaterialTable()
+        self._pos, self._rad, self._mat, self._vel, self._fixed = [], [], [], [], []
+        self.walls: list[Wall] = []
+
+    # materials ---------------------------------------------------------------
+    def add_material(self, material: Material) -> int:
+        return self.materials.add_material(material)
+
+    def set_interaction(self, a, b, interaction: Interaction):
+        self.materials.set_interaction(a, b, interaction)
+
+    # particles ---------------------------------------------------------------
+    def add_particles(self, positions, radius, material, velocity=None, fixed=False):
+        """Add spheres.  positions [n,3] m; radius scalar or [n] m; material name or id;
+        velocity [n,3] m/s; fixed: kinematic particles (move with their velocity only)."""
+        pos = np.atleast_2d(np.asarray(positions, dtype=np.float64))
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ConfigError("positions", pos.shape, "shape [n, 3]")
+        n = len(pos)
+        rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,)).copy()
+        bad = np.nonzero(~(rad > 0))[0]
+        if len(bad):
+            raise ConfigError(f"radius[{bad[0]}]", float(rad[bad[0]]), "must be > 0 [m]")
+        mid = self.materials.id(material) if isinstance(material, str) else int(material)
+        if not 0 <= mid < len(self.materials.materials):
+            raise ConfigError("material", material, "an existing material id or name")
+        vel = np.zeros((n, 3)) if velocity is None else np.broadcast_to(np.asarray(velocity, float), (n, 3))
+        self._pos.append(pos)
+        self._rad.append(rad)
+        self._mat.append(np.full(n, mid, dtype=np.int32))
+        self._vel.append(np.array(vel))
+        self._fixed.append(np.broadcast_to(np.asarray(fixed, bool), (n,)).copy())
+        return np.arange(sum(len(p) for p in self._pos) - n, sum(len(p) for p in self._pos))
+
+    # walls -------------------------------------------------------------------
+    def add_wall(self, wall: Wall) -> int:
+        wall.motion.validate(f"walls.{wall.name}.motion")
+        if isinstance(wall.material, str):
+            self.materials.id(wall.material)
+        self.walls.append(wall)
+        return len(self.walls) - 1
+
+    def finalize(self, device=None) -> "Model":
+        return Model(self, device)
+
+
+class Model:
+    """Static data of a simulation, on one Warp device."""
+
+    def __init__(self, builder: ModelBuilder, device=None):
+        self.device = wp.get_device(device)
+        self.material_table = builder.materials
+        mats = builder.materials.materials
+        if not mats:
+            raise ConfigError("materials", [], "at least one material")
+        self.gravity = np.array(builder.gravity)
+        pos = np.concatenate(builder._pos) if builder._pos else np.zeros((0, 3))
+        self.particle_count = len(pos)
+        if self.particle_count == 0:
+            raise ConfigError("particles", 0, "at least one particle")
+        rad = np.concatenate(builder._rad)
+        mat = np.concatenate(builder._mat)
+        fixed = np.concatenate(builder._fixed)
+        dens = np.array([m.density for m in mats])[mat]
+        mass = dens * (4.0 / 3.0) * math.pi * rad**3
+        inertia = 0.4 * mass * rad**2
+        self.radius_np, self.material_np, self.mass_np, self.fixed_np = rad, mat, mass, fixed
+        self.initial_positions = pos
+        self.initial_velocities = np.concatenate(builder._vel)
+        self.radius_max = float(rad.max())
+        d = self.device
+        p = K.Particles()
+        p.radius = wp.array(rad, dtype=float, device=d)
+        p.mass = wp.array(mass, dtype=float, device=d)
+        p.inv_mass = wp.array(np.where(fixed, 0.0, 1.0 / mass), dtype=float, device=d)
+        p.inv_inertia = wp.array(np.where(fixed, 0.0, 1.0 / inertia), dtype=float, device=d)
+        p.material = wp.array(mat, dtype=int, device=d)
+        self.particles = p
+
+        # walls
+        self.walls = list(builder.walls)
+        self.wall_material = np.array(
+            [builder.materials.id(w.material) if isinstance(w.material, str) else int(w.material) for w in self.walls],
+            dtype=np.int32,
+        )
+        self._meshes = []
+        for w in self.walls:
+            self._meshes.append(
+                wp.Mesh(points=wp.array(np.asarray(w.vertices, np.float32), dtype=wp.vec3, device=d),
+                        indices=wp.array(np.asarray(w.triangles, np.int32).ravel(), dtype=int, device=d))
+            )
+        nw = len(self.walls)
+        wd = K.Walls()
+        wd.count = nw
+        wd.mesh = wp.array([m.id for m in self._meshes], dtype=wp.uint64, device=d) if nw else wp.zeros(1, dtype=wp.uint64, device=d)
+        def arr(vals, dtype, fill):
+            return wp.array(np.asarray(vals) if nw else np.asarray([fill]), dtype=dtype, device=d)
+        wd.material = arr(self.wall_material, int, 0)
+        wd.motion = arr([MOTIONS[w.motion.kind] for w in self.walls], int, 0)
+        wd.motion_vector = arr([w.motion.vector() for w in self.walls], wp.vec3, np.zeros(3))
+        wd.frequency = arr([w.motion.frequency for w in self.walls], float, 0.0)
+        wd.phase = arr([w.motion.phase for w in self.walls], float, 0.0)
+        wd.start_time = arr([w.motion.start_time for w in self.walls], float, 0.0)
+        sn = []
+        for w in self.walls:
+            s = np.zeros(3) if w.sense_normal is None else np.asarray(w.sense_normal, float)
+            sn.append(s / np.linalg.norm(s) if np.linalg.norm(s) > 0 else s)
+        wd.sense_normal = arr(sn, wp.vec3, np.zeros(3))
+        m1 = max(nw, 1)
+        wd.offset = wp.zeros(m1, dtype=wp.vec3, device=d)
+        wd.velocity = wp.zeros(m1, dtype=wp.vec3, device=d)
+        wd.force = wp.zeros(m1, dtype=wp.vec3, device=d)
+        wd.torque = wp.zeros(m1, dtype=wp.vec3, device=d)
+        wd.impulse = wp.zeros(m1, dtype=wp.vec3, device=d)
+        wd.face_impulse = wp.zeros(m1, dtype=float, device=d)
+        self.wall_data = wd
+
+        # pair table: every material pair that can meet must be defined
+        pa = builder.materials.pair_arrays()
+        used = set(np.unique(mat).tolist())
+        for a in used:
+            for b in used | set(self.wall_material.tolist()):
+                if not pa["defined"][a, b]:
+                    raise ConfigError(
+                        f"interactions.{mats[a].name}-{mats[b].name}", None,
+                        "an interaction (restitution, static_friction, rolling_friction) is required for this pair")
+        nm = len(mats)
+        table = []
+        for a in range(nm):
+            for b in range(nm):
+                pp = PairParams()
+                pp.E_star = float(pa["E_star"][a, b])
+                pp.G_star = float(pa["G_star"][a, b])
+                pp.beta = float(pa["beta"][a, b])
+                pp.mu_s = float(pa["mu_s"][a, b])
+                pp.mu_r = float(pa["mu_r"][a, b])
+                table.append(pp)
+        self.material_count = nm
+        self.pair_params = wp.array(table, dtype=PairParams, device=d)
+        self.pair_numpy = pa
+
+    # -------------------------------------------------------------------------
+    def wall_index(self, name: str) -> int:
+        for k, w in enumerate(self.walls):
+            if w.name == name:
+                return k
+        raise ConfigError("wall", name, f"unknown wall; known: {[w.name for w in self.walls]}")
+
+    def rayleigh_time_step(self) -> float:
+        """Smallest Rayleigh time step over the particles [s]."""
+        mats = self.material_table.materials
+        best = math.inf
+        for mid in np.unique(self.material_np):
+            m = mats[mid]
+            r = self.radius_np[self.material_np == mid].min()
+            best = min(best, rayleigh_time_step(r, m.density, m.shear_modulus, m.poisson_ratio))
+        return best
+
+    def state(self) -> "State":
+        return State(self)
+
+
+class State:
+    """Per-particle quantities that change every step (all shape [N])."""
+
+    def __init__(self, model: Model):
+        d = model.device
+        n = model.particle_count
+        self.x = wp.array(model.initial_positions, dtype=wp.vec3, device=d)
+        """Position [m], shape [N]."""
+        self.v = wp.array(model.initial_velocities, dtype=wp.vec3, device=d)
+        """Velocity [m/s], shape [N]."""
+        self.omega = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Angular velocity [rad/s], shape [N]."""
+        self.f = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Total force of the last step [N], shape [N]."""
+        self.torque = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Contact and bond torque of the last step (rolling friction excluded) [N m], shape [N]."""
+        self.rolling = wp.zeros(n, dtype=float, device=d)
+        """Summed rolling-friction torque magnitude of the last step [N m], shape [N]."""
+        self.f_ext = wp.zeros(n, dtype=wp.vec3, device=d)
+        """External force applied every step (user load) [N], shape [N]."""
+        self.time = wp.zeros(1, dtype=wp.float64, device=d)
+        """Simulated time [s], shape [1]."""
+        self.step_count = 0
+        """Steps taken (host counter)."""
+
+    @property
+    def t(self) -> float:
+        return float(self.time.numpy()[0])
+
+    def kinetic_energy(self, model: Model) -> float:
+        """Translational + rotational kinetic energy [J] of the free particles."""
+        m = model.mass_np
+        free = ~model.fixed_np
+        v = self.v.numpy()
+        w = self.omega.numpy()
+        inertia = 0.4 * m * model.radius_np**2
+        return float(0.5 * np.sum((m * (v**2).sum(1))[free]) + 0.5 * np.sum((inertia * (w**2).sum(1))[free]))
+
+    def clear_motion(self):
+        """Zero velocities and angular velocities (the "0-moment" state)."""
+        self.v.zero_()
+        self.omega.zero_()

@@ -1,0 +1,264 @@
+"""Contacts (neighbour list + tangential history), Bonds, and the Solver.
+
+    solver = Solver(model, dt=4e-5)
+    contacts = solver.contacts(state)          # builds the first list
+    for _ in range(steps):
+        solver.step(state, contacts, bonds)     # in place
+
+The neighbour list is rebuilt whenever a particle has moved more than half
+the skin since the last build (checked on the device each step); a build that
+finds more neighbours than the capacity grows it and builds again, so no
+contact is ever dropped.  Tangential history is carried across rebuilds by
+matching each particle's old and new neighbour ids.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from . import kernels as K
+from .errors import ConfigError, check_range
+from .laws.bond import BondParams, make_bond_params
+from .model import Model, State
+
+
+def _empty_list(n, capacity, device):
+    nl = K.NeighborList()
+    nl.capacity = int(capacity)
+    nl.count = wp.zeros(n, dtype=int, device=device)
+    nl.index = wp.zeros(n * capacity, dtype=int, device=device)
+    nl.shear = wp.zeros(n * capacity, dtype=wp.vec3, device=device)
+    return nl
+
+
+class Contacts:
+    """Neighbour list with skin, per-contact tangential history, wall history."""
+
+    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dim: int = 128):
+        d = model.device
+        n = model.particle_count
+        self.skin = float(skin)
+        """Verlet skin [m]."""
+        self.query_radius = 2.0 * model.radius_max + self.skin
+        """Search radius of the hash grid [m]."""
+        self.list = _empty_list(n, capacity, d)
+        self.spare = _empty_list(n, capacity, d)
+        self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Positions at the last build [m], shape [N]."""
+        self.wall_shear = wp.zeros(n * max(len(model.walls), 1), dtype=wp.vec3, device=d)
+        """Tangential history of particle-wall contacts [m], shape [N*W]."""
+        self.rebuild_flag = wp.ones(1, dtype=int, device=d)
+        self.overflow = wp.zeros(1, dtype=int, device=d)
+        self.grid = wp.HashGrid(grid_dim, grid_dim, grid_dim, device=d)
+        self.rebuild_count = 0
+        self.grow_count = 0
+
+    @property
+    def capacity(self) -> int:
+        return self.list.capacity
+
+    def pairs(self):
+        """Current neighbour pairs (i < j) as an int array [P, 2] (host copy)."""
+        cap = self.list.capacity
+        cnt = self.list.count.numpy()
+        idx = self.list.index.numpy().reshape(-1, cap)
+        ii = np.repeat(np.arange(len(cnt)), cnt)
+        jj = np.concatenate([idx[i, : cnt[i]] for i in range(len(cnt))]) if len(cnt) else np.zeros(0, int)
+        keep = ii < jj
+        return np.stack([ii[keep], jj[keep]], axis=1)
+
+
+class Bonds:
+    """Parallel bonds: a flat list (each bond once) plus a per-particle CSR index."""
+
+    def __init__(self, model: Model, pairs: np.ndarray, params: BondParams):
+        d = model.device
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        self.params = params
+        b = len(pairs)
+        n = model.particle_count
+        bl = K.BondList()
+        bl.count = b
+        m = max(b, 1)
+        bl.i = wp.array(pairs[:, 0] if b else [0], dtype=int, device=d)
+        bl.j = wp.array(pairs[:, 1] if b else [0], dtype=int, device=d)
+        bl.fn = wp.zeros(m, dtype=float, device=d)
+        bl.ft = wp.zeros(m, dtype=wp.vec3, device=d)
+        bl.mn = wp.zeros(m, dtype=float, device=d)
+        bl.mt = wp.zeros(m, dtype=wp.vec3, device=d)
+        bl.active = wp.array(np.ones(m, dtype=np.int32) if b else [0], dtype=int, device=d)
+        bl.force_i = wp.zeros(m, dtype=wp.vec3, device=d)
+        bl.torque_i = wp.zeros(m, dtype=wp.vec3, device=d)
+        bl.torque_j = wp.zeros(m, dtype=wp.vec3, device=d)
+        owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        code = np.concatenate([2 * np.arange(b), 2 * np.arange(b) + 1])
+        order = np.argsort(owner, kind="stable")
+        start = np.zeros(n + 1, dtype=np.int64)
+        np.add.at(start, owner + 1, 1)
+        start = np.cumsum(start)
+        bl.particle_start = wp.array(start, dtype=int, device=d)
+        bl.particle_entry = wp.array(code[order] if b else [0], dtype=int, device=d)
+        bl.broken_count = wp.zeros(1, dtype=int, device=d)
+        self.data = bl
+        self.pairs = pairs
+
+    @property
+    def count(self) -> int:
+        """Bonds formed (intact and broken)."""
+        return self.data.count
+
+    def intact(self) -> int:
+        return int(self.data.active.numpy()[: self.count].sum()) if self.count else 0
+
+    @staticmethod
+    def form(model: Model, state: State, contacts: Contacts, params: BondParams, *, contact_radius=None,
+             materials=None) -> "Bonds":
+        """Bond every pair closer than the sum of their contact radii.
+
+        contact_radius: per-particle contact radius [m] (scalar or [N]);
+        default 1.05 x radius (EDEM users typically set 1.0-1.1 R).  Pairs
+        are taken from the current neighbour list, so the contact radii must
+        not exceed radius + skin/2.  materials: ids of bondable materials
+        (default all).
+        """
+        rad = model.radius_np
+        cr = 1.05 * rad if contact_radius is None else np.broadcast_to(np.asarray(contact_radius, float), rad.shape)
+        if np.any(cr - rad > 0.5 * contacts.skin + 1e-12):
+            raise ConfigError("bonds.contact_radius", float(np.max(cr)),
+                              f"must not exceed radius + skin/2 = {float(rad.max() + 0.5 * contacts.skin)} m")
+        pairs = contacts.pairs()
+        x = state.x.numpy().astype(np.float64)
+        dist = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1) if len(pairs) else np.zeros(0)
+        keep = dist < cr[pairs[:, 0]] + cr[pairs[:, 1]] if len(pairs) else np.zeros(0, bool)
+        if materials is not None:
+            ok = np.isin(model.material_np, np.asarray(list(materials)))
+            keep &= ok[pairs[:, 0]] & ok[pairs[:, 1]]
+        return Bonds(model, pairs[keep], params)
+
+    # -- host copies for checkpoints
+    def to_numpy(self):
+        b = self.count
+        dd = self.data
+        return {"bond_pairs": self.pairs, "bond_fn": dd.fn.numpy()[:b], "bond_ft": dd.ft.numpy()[:b],
+                "bond_mn": dd.mn.numpy()[:b], "bond_mt": dd.mt.numpy()[:b], "bond_active": dd.active.numpy()[:b],
+                "bond_broken_count": dd.broken_count.numpy()}
+
+    def load_numpy(self, arrays):
+        b = self.count
+        if b == 0:
+            return
+        dd = self.data
+        for name, arr in (("fn", dd.fn), ("ft", dd.ft), ("mn", dd.mn), ("mt", dd.mt), ("active", dd.active)):
+            src = np.asarray(arrays["bond_" + name])
+            arr.assign(wp.array(src, dtype=arr.dtype, device=arr.device))
+        dd.broken_count.assign(wp.array(np.asarray(arrays["bond_broken_count"]).astype(np.int32), dtype=int, device=dd.broken_count.device))
+
+
+def bond_params(normal_stiffness, shear_stiffness, critical_normal_stress, critical_shear_stress, radius) -> BondParams:
+    """Validated :class:`BondParams` (SI: N/m^3, N/m^3, Pa, Pa, m)."""
+    check_range("bonds.normal_stiffness", normal_stiffness, 0.0, lo_open=True)
+    check_range("bonds.shear_stiffness", shear_stiffness, 0.0, lo_open=True)
+    check_range("bonds.critical_normal_stress", critical_normal_stress, 0.0, lo_open=True)
+    check_range("bonds.critical_shear_stress", critical_shear_stress, 0.0, lo_open=True)
+    check_range("bonds.radius", radius, 0.0, lo_open=True)
+    return make_bond_params(normal_stiffness, shear_stiffness, critical_normal_stress, critical_shear_stress, radius)
+
+
+class Solver:
+    """Explicit DEM step: wall kinematics, bonds, forces, integration, rebuild check.
+
+    dt [s]: time step; must not exceed the Rayleigh time step of the
+    particles (and, with bonds, the bond's oscillation bound).
+    skin [m]: Verlet skin (default 0.4 x the largest radius).
+    damping: Cundall local damping for quasi-static relaxation (0 = none).
+    """
+
+    def __init__(self, model: Model, dt: float, *, skin: float | None = None, damping: float = 0.0,
+                 neighbor_capacity: int = 16, probes=None):
+        self.model = model
+        check_range("dt", dt, 0.0, lo_open=True)
+        dt_r = model.rayleigh_time_step()
+        if dt > dt_r:
+            raise ConfigError("dt", dt, f"must not exceed the Rayleigh time step {dt_r:.4g} s of these particles")
+        self.dt = float(dt)
+        self.skin = 0.4 * model.radius_max if skin is None else check_range("skin", skin, 0.0, lo_open=True)
+        self.damping = check_range("damping", damping, 0.0, 1.0, hi_open=True)
+        self.neighbor_capacity = int(neighbor_capacity)
+        self.probes = probes if probes is not None else _no_probes(model.device)
+        self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
+
+    def check_bonds(self, bonds: "Bonds"):
+        """Raise when dt exceeds the stability bound of the bonds' axial spring.
+
+        Symplectic Euler is stable for omega dt < 2; a particle with z bonds of
+        stiffness S_n A has omega^2 <= z S_n A / m.  We require dt <= 1/omega
+        with z = 12 (a margin of 2 and room for dense packings).
+        """
+        p = bonds.params
+        m_min = float(self.model.mass_np.min())
+        bound = 1.0 / math.sqrt(12.0 * max(p.normal_stiffness, p.shear_stiffness) * p.area / m_min)
+        if self.dt > bound:
+            raise ConfigError("dt", self.dt, f"must not exceed {bound:.4g} s for these bonds (1/sqrt(12 S A / m_min))")
+
+    def contacts(self, state: State) -> Contacts:
+        c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity)
+        self.rebuild(state, c)
+        return c
+
+    def rebuild(self, state: State, c: Contacts):
+        """Rebuild the neighbour list now (grows capacity on overflow)."""
+        m = self.model
+        d = m.device
+        c.grid.build(state.x, c.query_radius)
+        while True:
+            c.overflow.zero_()
+            if c.spare.capacity != c.list.capacity and c.spare.capacity < c.list.capacity:
+                c.spare = _empty_list(m.particle_count, c.list.capacity, d)
+            wp.launch(K.build_neighbors_kernel, dim=m.particle_count,
+                      inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
+                              c.overflow, c.x_ref], device=d)
+            need = int(c.overflow.numpy()[0])
+            if need == 0:
+                break
+            c.spare = _empty_list(m.particle_count, int(math.ceil(need * 1.25)), d)
+            c.grow_count += 1
+        c.list, c.spare = c.spare, c.list
+        c.rebuild_flag.zero_()
+        c.rebuild_count += 1
+        if self.probes.count > 0:
+            wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[state.x, self.probes], device=d)
+
+    def step(self, state: State, contacts: Contacts, bonds: Bonds | None = None):
+        """Advance ``state`` by one dt, in place."""
+        m = self.model
+        d = m.device
+        n = m.particle_count
+        b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+        if m.wall_data.count:
+            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count, inputs=[state.time, m.wall_data], device=d)
+        if b.count:
+            wp.launch(K.bond_kernel, dim=b.count,
+                      inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt], device=d)
+        wp.launch(K.force_kernel, dim=n,
+                  inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
+                          wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, b.data,
+                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling], device=d)
+        wp.launch(K.integrate_kernel, dim=n,
+                  inputs=[state.x, state.v, state.omega, state.f, state.torque, state.rolling, m.particles,
+                          self.damping, self.dt, contacts.x_ref, (0.5 * contacts.skin) ** 2, contacts.rebuild_flag],
+                  device=d)
+        wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt], device=d)
+        state.step_count += 1
+        wp.capture_if(contacts.rebuild_flag, on_true=lambda: self.rebuild(state, contacts))
+
+
+def _no_probes(device):
+    p = K.Probes()
+    p.count = 0
+    p.center = wp.zeros(1, dtype=wp.vec3, device=device)
+    p.radius = 0.0
+    p.particle_probe = wp.zeros(1, dtype=int, device=device)
+    p.moment_impulse = wp.zeros(1, dtype=wp.mat33, device=device)
+    return p
