@@ -322,13 +322,14 @@ def force_kernel(
             v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
             vn = wp.dot(v_rel, n)
             fn, s_n = hertz_normal(delta, vn, pp.E_star, r_star, m_star, pp.beta)
+            fp = wp.max(fn, 0.0)
             v_t = v_rel - vn * n
-            ft, xi_t = mindlin_tangential(nbr.shear[slot], n, v_t, dt, delta, fn, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
+            ft, xi_t = mindlin_tangential(nbr.shear[slot], n, v_t, dt, delta, fp, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
             nbr.shear[slot] = xi_t
             fc = -fn * n + ft
             f += fc
             tq += wp.cross(li * n, ft)
-            roll += rolling_torque_magnitude(pp.mu_r, fn, li)
+            roll += rolling_torque_magnitude(pp.mu_r, fp, li)
             if probe >= 0:
                 sig += wp.outer(li * n, fc)
         else:
@@ -352,13 +353,14 @@ def force_kernel(
                 v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
                 vn = wp.dot(v_rel, n)
                 fn, s_n = hertz_normal(delta, vn, pp.E_star, ri, mi, pp.beta)
+                fp = wp.max(fn, 0.0)
                 v_t = v_rel - vn * n
-                ft, xi_t = mindlin_tangential(wall_shear[hslot], n, v_t, dt, delta, fn, pp.G_star, ri, mi, pp.beta, pp.mu_s)
+                ft, xi_t = mindlin_tangential(wall_shear[hslot], n, v_t, dt, delta, fp, pp.G_star, ri, mi, pp.beta, pp.mu_s)
                 wall_shear[hslot] = xi_t
                 fc = -fn * n + ft
                 f += fc
                 tq += wp.cross(dist * n, ft)
-                roll += rolling_torque_magnitude(pp.mu_r, fn, dist)
+                roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
                 if probe >= 0:
                     sig += wp.outer(dist * n, fc)
                 # reaction on the wall, torque about its (moving) frame origin
@@ -403,11 +405,22 @@ def force_kernel(
 # --------------------------------------------------------------------------- integration
 
 
+@wp.func
+def kahan_add(s: wp.vec3, c: wp.vec3, inc: wp.vec3):
+    """Compensated sum s + inc; c carries the low-order bits lost so far."""
+    y = inc - c
+    t = s + y
+    c_new = (t - s) - y
+    return t, c_new
+
+
 @wp.kernel
 def integrate_kernel(
     x: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     omega: wp.array(dtype=wp.vec3),
+    x_comp: wp.array(dtype=wp.vec3),
+    v_comp: wp.array(dtype=wp.vec3),
     f: wp.array(dtype=wp.vec3),
     tq: wp.array(dtype=wp.vec3),
     roll: wp.array(dtype=float),
@@ -419,6 +432,11 @@ def integrate_kernel(
     rebuild: wp.array(dtype=int),
 ):
     """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt.
+
+    Position and velocity are float32 with Kahan-compensated updates: at
+    x ~ 1 m one float32 ulp is 6e-8 m, larger than v dt of a particle moving
+    at 1 mm/s with dt = 4e-5 s; without compensation such motion would be
+    lost (and small constant accelerations rounded with a bias).
 
     ``damping`` is Cundall's local non-viscous damping (0 = off, as in EDEM);
     it is only meant for quasi-static relaxation.
@@ -434,20 +452,28 @@ def integrate_kernel(
             for c in range(3):
                 fi[c] = fi[c] - damping * wp.abs(fi[c]) * wp.sign(vi[c])
                 ti[c] = ti[c] - damping * wp.abs(ti[c]) * wp.sign(wi[c])
-        vi = vi + fi * (im * dt)
+        vi, vc = kahan_add(vi, v_comp[i], fi * (im * dt))
+        v_comp[i] = vc
         ii = particles.inv_inertia[i]
         w_new = wi + ti * (ii * dt)
+        # rolling friction: constant torque against omega_hat (the spin at the
+        # start of the step, or the trial spin when at rest); it can stop the
+        # spin within a step but never reverse it, so it also holds a ball at rest
         m_r = roll[i]
-        wl = wp.length(wi)
+        axis = wi
+        if wp.length_sq(axis) == 0.0:
+            axis = w_new
+        wl = wp.length(axis)
         if m_r > 0.0 and wl > 0.0:
-            axis = wi / wl
+            axis = axis / wl
             dw = m_r * ii * dt
             comp = wp.dot(w_new, axis)
             if comp > 0.0:
                 w_new = w_new - wp.min(dw, comp) * axis
         v[i] = vi
         omega[i] = w_new
-    xi = x[i] + vi * dt
+    xi, xc = kahan_add(x[i], x_comp[i], vi * dt)
     x[i] = xi
+    x_comp[i] = xc
     if wp.length_sq(xi - x_ref[i]) > half_skin_sq:
         rebuild[0] = 1

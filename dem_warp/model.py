@@ -274,6 +274,10 @@ class State:
         """Velocity [m/s], shape [N]."""
         self.omega = wp.zeros(n, dtype=wp.vec3, device=d)
         """Angular velocity [rad/s], shape [N]."""
+        self.x_comp = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Kahan compensation of x (low-order bits not yet added) [m], shape [N]."""
+        self.v_comp = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Kahan compensation of v [m/s], shape [N]."""
         self.f = wp.zeros(n, dtype=wp.vec3, device=d)
         """Total force of the last step [N], shape [N]."""
         self.torque = wp.zeros(n, dtype=wp.vec3, device=d)
@@ -304,3 +308,4 @@ class State:
         """Zero velocities and angular velocities (the "0-moment" state)."""
         self.v.zero_()
         self.omega.zero_()
+        self.v_comp.zero_()

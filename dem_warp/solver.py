@@ -246,7 +246,7 @@ class Solver:
                           wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, b.data,
                           int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling], device=d)
         wp.launch(K.integrate_kernel, dim=n,
-                  inputs=[state.x, state.v, state.omega, state.f, state.torque, state.rolling, m.particles,
+                  inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,
                           self.damping, self.dt, contacts.x_ref, (0.5 * contacts.skin) ** 2, contacts.rebuild_flag],
                   device=d)
         wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt], device=d)

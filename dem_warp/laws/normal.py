@@ -5,12 +5,14 @@
     F_n^d = -2 sqrt(5/6) beta sqrt(S_n m*) v_n                (damping)
     beta  = ln(e) / sqrt(ln(e)^2 + pi^2)                      (beta <= 0)
 
-``v_n`` is the approach speed (positive while the pair closes).  The total
-normal force ``F_n + F_n^d`` is clipped at zero: a contact never pulls, so
-the damping cannot make two separating particles stick (cohesion comes from
-bonds only).  The restitution this produces is verified in
-``tests/test_impact.py`` against a high-accuracy integration of the same
-one-degree-of-freedom law.
+``v_n`` is the approach speed (positive while the pair closes).
+
+The total normal force ``F_n + F_n^d`` is **not** clipped at zero: near the
+end of a contact the damping may pull slightly, as in EDEM and LIGGGHTS'
+default ``hertz`` model.  Only then does this damping give a rebound ratio
+equal to the input e for a Hertz spring (``tests/test_impact.py``: clipping
+would turn e = 0.25 into 0.36, e = 0.51 into 0.56).  The Coulomb cap and the
+rolling torque use ``max(F_n, 0)``.
 """
 import math
 
@@ -46,7 +48,8 @@ def damping_beta(restitution: float) -> float:
 
 @wp.func
 def hertz_normal(delta: float, v_approach: float, E_star: float, R_star: float, m_star: float, beta: float):
-    """Normal force magnitude [N] (>= 0) and normal stiffness S_n [N/m].
+    """Normal force [N] (repulsive positive; may be slightly negative while
+    separating) and normal stiffness S_n [N/m].
 
     delta: overlap [m] (> 0); v_approach: normal approach speed [m/s];
     R_star [m], m_star [kg] effective radius and mass.
@@ -55,4 +58,4 @@ def hertz_normal(delta: float, v_approach: float, E_star: float, R_star: float, 
     s_n = 2.0 * E_star * sqrt_rd
     f_el = (4.0 / 3.0) * E_star * sqrt_rd * delta
     f_d = -2.0 * SQRT_5_6 * beta * wp.sqrt(s_n * m_star) * v_approach
-    return wp.max(f_el + f_d, 0.0), s_n
+    return f_el + f_d, s_n

@@ -1,0 +1,122 @@
+"""Rolling friction, moving mesh walls, tangential history across rebuilds."""
+import math
+
+import numpy as np
+import pytest
+
+import dem_warp as dw
+
+from helpers import RIGID_G, builder, floor
+
+G = 9.81
+# a soft soil-like sphere: Rayleigh step ~5e-4 s for R = 1 cm keeps the tests short
+SOFT = (2600.0, 1.0e7, 0.3)
+
+
+def sphere_on_floor(device, *, mu_s, mu_r, e=0.5, v0=(0.0, 0.0, 0.0), w0=(0.0, 0.0, 0.0), motion=None, r=0.01,
+                    gravity=(0.0, 0.0, -G)):
+    b = builder({"s": SOFT, "w": (7800.0, RIGID_G, 0.3)}, {("s", "s"): (e, mu_s, mu_r), ("s", "w"): (e, mu_s, mu_r)},
+                gravity=gravity)
+    floor(b, "w", motion=motion)
+    m = SOFT[0] * 4 / 3 * math.pi * r**3
+    e_star = 2 * SOFT[1] * 1.3 / (1 - 0.09)
+    delta0 = (0.75 * m * G / (e_star * math.sqrt(r))) ** (2 / 3)  # static Hertz overlap
+    b.add_particles([[0.0, 0.0, r - delta0]], r, "s", velocity=[v0])
+    model = b.finalize(device)
+    state = model.state()
+    state.omega.assign(np.array([w0], dtype=np.float32))
+    dt = 0.1 * model.rayleigh_time_step()
+    solver = dw.Solver(model, dt=dt)
+    return model, state, solver, solver.contacts(state), delta0
+
+
+def test_rolling_friction_deceleration(device):
+    """A sphere rolling without slip decelerates at a = mu_r g l^2 / (0.4 R^2 + l^2)
+    (l = R - delta: the lever of both the friction force and the rolling torque;
+    5/7 mu_r g for l = R)."""
+    r, v0, mu_r = 0.01, 0.5, 0.05
+    model, state, solver, c, delta0 = sphere_on_floor(device, mu_s=0.8, mu_r=mu_r, v0=(v0, 0, 0),
+                                                      w0=(0, v0 / 0.01, 0), r=r)
+    lv = r - delta0
+    # let the start-up transient (slight slip, contact settling) die out, then measure
+    for _ in range(int(0.02 / solver.dt)):
+        solver.step(state, c)
+    va, ta = state.v.numpy()[0, 0], state.t
+    for _ in range(int(0.2 / solver.dt)):
+        solver.step(state, c)
+    v1, t1 = state.v.numpy()[0, 0], state.t
+    a_ref = mu_r * G * lv**2 / (0.4 * r**2 + lv**2)
+    a = (va - v1) / (t1 - ta)
+    assert a == pytest.approx(a_ref, rel=0.01)
+    # still rolling without slip: v = omega l
+    assert state.omega.numpy()[0, 1] * lv == pytest.approx(v1, rel=0.01)
+
+
+def test_rolling_friction_off_keeps_rolling(device):
+    model, state, solver, c, _ = sphere_on_floor(device, mu_s=0.8, mu_r=0.0, v0=(0.5, 0, 0), w0=(0, 50.0, 0))
+    for _ in range(int(0.05 / solver.dt)):
+        solver.step(state, c)
+    assert state.v.numpy()[0, 0] == pytest.approx(0.5, rel=2e-3)
+
+
+def test_belt_spins_up_sphere_to_two_sevenths(device):
+    """Plate moving at constant V under a sphere at rest (mu_r = 0): angular
+    momentum about the contact line is conserved (zero), so pure rolling sets
+    in at v = 2V/7 -- only if the wall velocity enters the contact law."""
+    V = 0.2
+    model, state, solver, c, _ = sphere_on_floor(device, mu_s=0.5, mu_r=0.0,
+                                                 motion=dw.Motion(kind="velocity", velocity=(V, 0, 0)))
+    for _ in range(int(0.1 / solver.dt)):
+        solver.step(state, c)
+    assert state.v.numpy()[0, 0] == pytest.approx(2 * V / 7, rel=0.01)
+
+
+def test_particle_follows_oscillating_plate_and_wall_force(device):
+    """A sphere resting on a plate oscillating vertically (peak acceleration
+    0.4 g) moves with it: its velocity tracks the plate's v(t) = A w cos(w t).
+    The force reported on the wall equals minus the contact force on the
+    particle (F_contact = f - m g) every step."""
+    A, f = 0.001, 10.0
+    model, state, solver, c, _ = sphere_on_floor(
+        device, mu_s=0.5, mu_r=0.1, motion=dw.Motion(kind="sine", amplitude=A, direction=(0, 0, 1), frequency=f))
+    m = model.mass_np[0]
+    om = 2 * np.pi * f
+    errs = []
+    for k in range(int(0.25 / solver.dt)):
+        solver.step(state, c)
+        fw = model.wall_data.force.numpy()[0]
+        fp = state.f.numpy()[0]
+        np.testing.assert_allclose(fw, -(fp - m * np.array([0, 0, -G])), rtol=1e-4, atol=1e-7 * m * G)
+        t = state.t
+        if t > 0.05:
+            errs.append(state.v.numpy()[0, 2] - A * om * np.cos(om * (t - solver.dt)))
+    assert np.max(np.abs(errs)) < 0.05 * A * om
+
+
+def test_history_survives_rebuild_no_creep(device):
+    """A sphere resting on a slope (gravity tilted by theta, tan(theta) = 0.3
+    below mu_s = mu_r = 0.5) made of a fixed large particle, with the
+    neighbour list rebuilt every step: with the tangential spring carried
+    across rebuilds it stays put; reset at each rebuild, it would slide."""
+    theta = math.atan(0.3)
+    g = (G * math.sin(theta), 0.0, -G * math.cos(theta))
+    R_big, r = 1.0, 0.01
+    b = builder({"s": SOFT}, {("s", "s"): (0.3, 0.5, 0.5)}, gravity=g)
+    b.add_particles([[0, 0, -R_big]], R_big, "s", fixed=True)
+    b.add_particles([[0, 0, r - 1e-6]], r, "s")
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=0.1 * model.rayleigh_time_step(), skin=0.002)
+    c = solver.contacts(state)
+    for _ in range(int(0.02 / solver.dt)):  # settle onto the slope
+        solver.step(state, c)
+    x0 = state.x.numpy()[1].astype(float)
+    n_before = c.rebuild_count
+    steps = int(0.1 / solver.dt)
+    for _ in range(steps):
+        solver.step(state, c)
+        solver.rebuild(state, c)
+    assert c.rebuild_count - n_before >= steps
+    creep = np.linalg.norm(state.x.numpy()[1].astype(float) - x0)
+    # with the history reset at every rebuild the sphere creeps ~0.4 mm here
+    assert creep < 1e-6
