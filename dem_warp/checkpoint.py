@@ -1,0 +1,116 @@
+"""Save and restore the full simulation state (state, contacts, bonds) as netCDF.
+
+A checkpoint holds everything the next step reads -- positions, velocities,
+spins, Kahan compensations, the neighbour list with its tangential history,
+wall-contact history, bond state, time and step count -- so a restored run
+continues bit-identically on the same device type (tested on the CPU).
+Files are written to ``PATH.tmp`` and renamed, so a stopped write never
+leaves a half file behind.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+import xarray as xr
+
+from .model import Model, State
+from .solver import Bonds, Contacts, Solver, _empty_list
+
+FORMAT = "dem_warp-checkpoint-1"
+
+
+def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None = None) -> dict:
+    """Host copies of every array needed to continue the run."""
+    out = {
+        "x": state.x.numpy(), "v": state.v.numpy(), "omega": state.omega.numpy(),
+        "x_comp": state.x_comp.numpy(), "v_comp": state.v_comp.numpy(), "f_ext": state.f_ext.numpy(),
+        "time": state.time.numpy(), "step_count": np.array([state.step_count], dtype=np.int64),
+    }
+    if contacts is not None:
+        out.update({
+            "nbr_capacity": np.array([contacts.list.capacity], dtype=np.int64),
+            "nbr_count": contacts.list.count.numpy(), "nbr_index": contacts.list.index.numpy(),
+            "nbr_shear": contacts.list.shear.numpy(), "x_ref": contacts.x_ref.numpy(),
+            "wall_shear": contacts.wall_shear.numpy(), "skin": np.array([contacts.skin]),
+            "rebuild_count": np.array([contacts.rebuild_count], dtype=np.int64),
+        })
+    if bonds is not None:
+        out.update(bonds.to_numpy())
+    return out
+
+
+def write_netcdf_atomic(ds: xr.Dataset, path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    ds.to_netcdf(tmp, engine="netcdf4")
+    os.replace(tmp, path)
+
+
+def to_dataset(arrays: dict, attrs: dict | None = None) -> xr.Dataset:
+    vars_ = {}
+    for k, a in arrays.items():
+        a = np.asarray(a)
+        dims = tuple(f"{k}_d{i}" for i in range(a.ndim))
+        vars_[k] = (dims, a)
+    ds = xr.Dataset(vars_)
+    ds.attrs.update({"format": FORMAT, **(attrs or {})})
+    return ds
+
+
+def save(path, state: State, contacts: Contacts | None = None, bonds: Bonds | None = None, *, extra=None,
+         attrs=None):
+    """Write a checkpoint (``extra``: more named numpy arrays, e.g. particle radii)."""
+    arrays = collect(state, contacts, bonds)
+    arrays.update(extra or {})
+    write_netcdf_atomic(to_dataset(arrays, attrs), path)
+
+
+def load(path) -> tuple[dict, dict]:
+    """Read a checkpoint: (arrays, attrs)."""
+    with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as ds:
+        if ds.attrs.get("format") != FORMAT:
+            raise ValueError(f"{path}: not a dem_warp checkpoint (format={ds.attrs.get('format')!r})")
+        return {k: ds[k].values for k in ds.data_vars}, dict(ds.attrs)
+
+
+def restore_state(model: Model, arrays: dict) -> State:
+    s = State(model)
+    d = model.device
+    for name in ("x", "v", "omega", "x_comp", "v_comp", "f_ext"):
+        getattr(s, name).assign(wp.array(np.asarray(arrays[name], np.float32), dtype=wp.vec3, device=d))
+    s.time.assign(wp.array(np.asarray(arrays["time"], np.float64), dtype=wp.float64, device=d))
+    s.step_count = int(np.asarray(arrays["step_count"])[0])
+    return s
+
+
+def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
+    m = solver.model
+    d = m.device
+    cap = int(np.asarray(arrays["nbr_capacity"])[0])
+    c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap)
+    c.list = _empty_list(m.particle_count, cap, d)
+    c.spare = _empty_list(m.particle_count, cap, d)
+    c.list.count.assign(wp.array(np.asarray(arrays["nbr_count"], np.int32), dtype=int, device=d))
+    c.list.index.assign(wp.array(np.asarray(arrays["nbr_index"], np.int32), dtype=int, device=d))
+    c.list.shear.assign(wp.array(np.asarray(arrays["nbr_shear"], np.float32), dtype=wp.vec3, device=d))
+    c.x_ref.assign(wp.array(np.asarray(arrays["x_ref"], np.float32), dtype=wp.vec3, device=d))
+    c.wall_shear.assign(wp.array(np.asarray(arrays["wall_shear"], np.float32), dtype=wp.vec3, device=d))
+    c.rebuild_flag.zero_()
+    c.rebuild_count = int(np.asarray(arrays["rebuild_count"])[0])
+    # the hash grid is only used inside rebuild(), which builds it afresh
+    if solver.probes.count > 0:
+        from . import kernels as K
+        wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[c.x_ref, solver.probes], device=d)
+    return c
+
+
+def restore_bonds(model: Model, arrays: dict, params) -> Bonds | None:
+    if "bond_pairs" not in arrays:
+        return None
+    b = Bonds(model, np.asarray(arrays["bond_pairs"]).reshape(-1, 2), params)
+    b.load_numpy(arrays)
+    return b
