@@ -132,7 +132,8 @@ class Probes:
 
 
 @wp.kernel
-def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls):
+def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offset_ref: wp.array(dtype=wp.vec3),
+                           half_wall_skin: float, rebuild: wp.array(dtype=int)):
     w = wp.tid()
     t = float(time[0]) - walls.start_time[w]
     kind = walls.motion[w]
@@ -149,6 +150,10 @@ def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls):
             vel = walls.motion_vector[w]
     walls.offset[w] = off
     walls.velocity[w] = vel
+    # a wall that has moved more than half its skin since the last build
+    # invalidates the particles' wall-candidate masks
+    if wp.length(off - offset_ref[w]) > half_wall_skin:
+        rebuild[0] = 1
     walls.force[w] = wp.vec3(0.0)
     walls.torque[w] = wp.vec3(0.0)
 
@@ -172,33 +177,57 @@ def build_neighbors_kernel(
     nbr_new: NeighborList,
     overflow: wp.array(dtype=int),
     x_ref: wp.array(dtype=wp.vec3),
+    n_items: int,
+    chunk: int,
 ):
     tid = wp.tid()
-    i = wp.hash_grid_point_id(grid, tid)
-    xi = x[i]
-    ri = radius[i]
-    n_old = nbr_old.count[i]
-    count = int(0)
-    query = wp.hash_grid_query(grid, xi, query_radius)
-    j = int(0)
-    while wp.hash_grid_query_next(query, j):
-        if j != i:
-            d = wp.length(x[j] - xi)
-            if d < ri + radius[j] + skin:
-                if count < nbr_new.capacity:
-                    slot = i * nbr_new.capacity + count
-                    nbr_new.index[slot] = j
-                    xi_t = wp.vec3(0.0)
-                    for k in range(n_old):
-                        if nbr_old.index[i * nbr_old.capacity + k] == j:
-                            xi_t = nbr_old.shear[i * nbr_old.capacity + k]
-                    nbr_new.shear[slot] = xi_t
-                count += 1
-    if count > nbr_new.capacity:
-        wp.atomic_max(overflow, 0, count)
-        count = nbr_new.capacity
-    nbr_new.count[i] = count
-    x_ref[i] = xi
+    for t in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        i = wp.hash_grid_point_id(grid, t)
+        xi = x[i]
+        ri = radius[i]
+        n_old = nbr_old.count[i]
+        count = int(0)
+        query = wp.hash_grid_query(grid, xi, query_radius)
+        j = int(0)
+        while wp.hash_grid_query_next(query, j):
+            if j != i:
+                d = wp.length(x[j] - xi)
+                if d < ri + radius[j] + skin:
+                    if count < nbr_new.capacity:
+                        slot = i * nbr_new.capacity + count
+                        nbr_new.index[slot] = j
+                        xi_t = wp.vec3(0.0)
+                        for k in range(n_old):
+                            if nbr_old.index[i * nbr_old.capacity + k] == j:
+                                xi_t = nbr_old.shear[i * nbr_old.capacity + k]
+                        nbr_new.shear[slot] = xi_t
+                    count += 1
+        if count > nbr_new.capacity:
+            wp.atomic_max(overflow, 0, count)
+            count = nbr_new.capacity
+        nbr_new.count[i] = count
+        x_ref[i] = xi
+
+
+@wp.kernel
+def wall_mask_kernel(
+    x: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    walls: Walls,
+    margin: float,
+    mask: wp.array(dtype=int),
+    offset_ref: wp.array(dtype=wp.vec3),
+):
+    """Bit w of mask[i] set when wall w lies within radius + margin of particle i."""
+    i = wp.tid()
+    bits = int(0)
+    for w in range(walls.count):
+        q = wp.mesh_query_point_no_sign(walls.mesh[w], x[i] - walls.offset[w], radius[i] + margin)
+        if q.result:
+            bits = bits | (1 << w)
+    mask[i] = bits
+    if i < walls.count:
+        offset_ref[i] = walls.offset[i]
 
 
 @wp.kernel
@@ -224,39 +253,42 @@ def bond_kernel(
     bonds: BondList,
     params: BondParams,
     dt: float,
+    n_items: int,
+    chunk: int,
 ):
-    b = wp.tid()
-    if bonds.active[b] == 0:
-        return
-    i = bonds.i[b]
-    j = bonds.j[b]
-    d = x[j] - x[i]
-    dist = wp.length(d)
-    n = d / dist
-    ri = radius[i]
-    rj = radius[j]
-    # bond point on the centre line, split in the ratio of the radii
-    li = dist * ri / (ri + rj)
-    lj = dist - li
-    v_rel = v[i] - v[j] + wp.cross(omega[i] * li + omega[j] * lj, n)
-    w_rel = omega[i] - omega[j]
-    fn, ft, mn, mt = bond_increment(bonds.fn[b], bonds.ft[b], bonds.mn[b], bonds.mt[b], n, v_rel, w_rel, dt, params)
-    if bond_broken(fn, ft, mn, mt, params):
-        bonds.active[b] = 0
-        wp.atomic_add(bonds.broken_count, 0, 1)
-        fn = 0.0
-        ft = wp.vec3(0.0)
-        mn = 0.0
-        mt = wp.vec3(0.0)
-    bonds.fn[b] = fn
-    bonds.ft[b] = ft
-    bonds.mn[b] = mn
-    bonds.mt[b] = mt
-    f_i = -fn * n + ft
-    m_i = mn * n + mt
-    bonds.force_i[b] = f_i
-    bonds.torque_i[b] = m_i + wp.cross(li * n, ft)
-    bonds.torque_j[b] = -m_i + wp.cross(lj * n, ft)
+    tid = wp.tid()
+    for b in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        if bonds.active[b] == 0:
+            continue
+        i = bonds.i[b]
+        j = bonds.j[b]
+        d = x[j] - x[i]
+        dist = wp.length(d)
+        n = d / dist
+        ri = radius[i]
+        rj = radius[j]
+        # bond point on the centre line, split in the ratio of the radii
+        li = dist * ri / (ri + rj)
+        lj = dist - li
+        v_rel = v[i] - v[j] + wp.cross(omega[i] * li + omega[j] * lj, n)
+        w_rel = omega[i] - omega[j]
+        fn, ft, mn, mt = bond_increment(bonds.fn[b], bonds.ft[b], bonds.mn[b], bonds.mt[b], n, v_rel, w_rel, dt, params)
+        if bond_broken(fn, ft, mn, mt, params):
+            bonds.active[b] = 0
+            wp.atomic_add(bonds.broken_count, 0, 1)
+            fn = 0.0
+            ft = wp.vec3(0.0)
+            mn = 0.0
+            mt = wp.vec3(0.0)
+        bonds.fn[b] = fn
+        bonds.ft[b] = ft
+        bonds.mn[b] = mn
+        bonds.mt[b] = mt
+        f_i = -fn * n + ft
+        m_i = mn * n + mt
+        bonds.force_i[b] = f_i
+        bonds.torque_i[b] = m_i + wp.cross(li * n, ft)
+        bonds.torque_j[b] = -m_i + wp.cross(lj * n, ft)
 
 
 # --------------------------------------------------------------------------- forces
@@ -275,6 +307,7 @@ def force_kernel(
     nbr: NeighborList,
     walls: Walls,
     wall_shear: wp.array(dtype=wp.vec3),
+    wall_mask: wp.array(dtype=int),
     bonds: BondList,
     use_bonds: int,
     probes: Probes,
@@ -282,124 +315,129 @@ def force_kernel(
     f_out: wp.array(dtype=wp.vec3),
     t_out: wp.array(dtype=wp.vec3),
     roll_out: wp.array(dtype=float),
+    n_items: int,
+    chunk: int,
 ):
-    i = wp.tid()
-    xi = x[i]
-    vi = v[i]
-    wi = omega[i]
-    ri = particles.radius[i]
-    mi = particles.mass[i]
-    mat_i = particles.material[i]
-    f = mi * gravity + f_ext[i]
-    tq = wp.vec3(0.0)
-    roll = float(0.0)
-    probe = int(-1)
-    if probes.count > 0:
-        probe = probes.particle_probe[i]
-    sig = wp.mat33(0.0)
+    tid = wp.tid()
+    for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        xi = x[i]
+        vi = v[i]
+        wi = omega[i]
+        ri = particles.radius[i]
+        mi = particles.mass[i]
+        mat_i = particles.material[i]
+        f = mi * gravity + f_ext[i]
+        tq = wp.vec3(0.0)
+        roll = float(0.0)
+        probe = int(-1)
+        if probes.count > 0:
+            probe = probes.particle_probe[i]
+        sig = wp.mat33(0.0)
 
-    # ---------------- particle-particle (full list, gather)
-    cap = nbr.capacity
-    for k in range(nbr.count[i]):
-        slot = i * cap + k
-        j = nbr.index[slot]
-        d = x[j] - xi
-        dist = wp.length(d)
-        rj = particles.radius[j]
-        delta = ri + rj - dist
-        if delta > 0.0 and dist > 0.0:
-            n = d / dist
-            pp = pairs[mat_i * material_count + particles.material[j]]
-            r_star = ri * rj / (ri + rj)
-            mj = particles.mass[j]
-            m_star = mi * mj / (mi + mj)
-            if particles.inv_mass[j] == 0.0:
-                m_star = mi
-            if particles.inv_mass[i] == 0.0:
-                m_star = mj
-            li = ri - 0.5 * delta
-            lj = rj - 0.5 * delta
-            v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
-            vn = wp.dot(v_rel, n)
-            fn, s_n = hertz_normal(delta, vn, pp.E_star, r_star, m_star, pp.beta)
-            fp = wp.max(fn, 0.0)
-            v_t = v_rel - vn * n
-            ft, xi_t = mindlin_tangential(nbr.shear[slot], n, v_t, dt, delta, fp, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
-            nbr.shear[slot] = xi_t
-            fc = -fn * n + ft
-            f += fc
-            tq += wp.cross(li * n, ft)
-            roll += rolling_torque_magnitude(pp.mu_r, fp, li)
-            if probe >= 0:
-                sig += wp.outer(li * n, fc)
-        else:
-            nbr.shear[slot] = wp.vec3(0.0)
-
-    # ---------------- walls (triangle meshes, one contact per wall)
-    for w in range(walls.count):
-        hslot = i * walls.count + w
-        p_local = xi - walls.offset[w]
-        q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri)
-        touching = int(0)
-        if q.result:
-            c = wp.mesh_eval_position(walls.mesh[w], q.face, q.u, q.v)
-            d = c - p_local
+        # ---------------- particle-particle (full list, gather)
+        cap = nbr.capacity
+        for k in range(nbr.count[i]):
+            slot = i * cap + k
+            j = nbr.index[slot]
+            d = x[j] - xi
             dist = wp.length(d)
-            delta = ri - dist
+            rj = particles.radius[j]
+            delta = ri + rj - dist
             if delta > 0.0 and dist > 0.0:
-                touching = 1
                 n = d / dist
-                pp = pairs[mat_i * material_count + walls.material[w]]
-                v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
+                pp = pairs[mat_i * material_count + particles.material[j]]
+                r_star = ri * rj / (ri + rj)
+                mj = particles.mass[j]
+                m_star = mi * mj / (mi + mj)
+                if particles.inv_mass[j] == 0.0:
+                    m_star = mi
+                if particles.inv_mass[i] == 0.0:
+                    m_star = mj
+                li = ri - 0.5 * delta
+                lj = rj - 0.5 * delta
+                v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
                 vn = wp.dot(v_rel, n)
-                fn, s_n = hertz_normal(delta, vn, pp.E_star, ri, mi, pp.beta)
+                fn, s_n = hertz_normal(delta, vn, pp.E_star, r_star, m_star, pp.beta)
                 fp = wp.max(fn, 0.0)
                 v_t = v_rel - vn * n
-                ft, xi_t = mindlin_tangential(wall_shear[hslot], n, v_t, dt, delta, fp, pp.G_star, ri, mi, pp.beta, pp.mu_s)
-                wall_shear[hslot] = xi_t
+                ft, xi_t = mindlin_tangential(nbr.shear[slot], n, v_t, dt, delta, fp, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
+                nbr.shear[slot] = xi_t
                 fc = -fn * n + ft
                 f += fc
-                tq += wp.cross(dist * n, ft)
-                roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
+                tq += wp.cross(li * n, ft)
+                roll += rolling_torque_magnitude(pp.mu_r, fp, li)
                 if probe >= 0:
-                    sig += wp.outer(dist * n, fc)
-                # reaction on the wall, torque about its (moving) frame origin
-                wp.atomic_add(walls.force, w, -fc)
-                wp.atomic_add(walls.torque, w, wp.cross(c, -fc))
-                wp.atomic_add(walls.impulse, w, -fc * dt)
-                sn = walls.sense_normal[w]
-                if wp.length_sq(sn) > 0.0:
-                    # contact on the sensing face: particle lies outside it along sn
-                    if wp.dot(-n, sn) > 0.7071:
-                        wp.atomic_add(walls.face_impulse, w, wp.dot(fc, sn) * dt)
-        if touching == 0:
-            wall_shear[hslot] = wp.vec3(0.0)
+                    sig += wp.outer(li * n, fc)
+            else:
+                nbr.shear[slot] = wp.vec3(0.0)
 
-    # ---------------- bonds (gather through the CSR index)
-    if use_bonds != 0:
-        for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
-            code = bonds.particle_entry[e]
-            b = code / 2
-            if bonds.active[b] != 0:
-                fb = bonds.force_i[b]
-                if code % 2 == 0:
-                    f += fb
-                    tq += bonds.torque_i[b]
-                    if probe >= 0:
-                        j = bonds.j[b]
-                        sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), fb)
-                else:
-                    f -= fb
-                    tq += bonds.torque_j[b]
-                    if probe >= 0:
-                        j = bonds.i[b]
-                        sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), -fb)
+        # ---------------- walls (triangle meshes, one contact per wall)
+        bits = wall_mask[i]
+        for w in range(walls.count):
+            hslot = i * walls.count + w
+            p_local = xi - walls.offset[w]
+            touching = int(0)
+            if (bits >> w) & 1 != 0:
+                q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri)
+                if q.result:
+                    c = wp.mesh_eval_position(walls.mesh[w], q.face, q.u, q.v)
+                    d = c - p_local
+                    dist = wp.length(d)
+                    delta = ri - dist
+                    if delta > 0.0 and dist > 0.0:
+                        touching = 1
+                        n = d / dist
+                        pp = pairs[mat_i * material_count + walls.material[w]]
+                        v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
+                        vn = wp.dot(v_rel, n)
+                        fn, s_n = hertz_normal(delta, vn, pp.E_star, ri, mi, pp.beta)
+                        fp = wp.max(fn, 0.0)
+                        v_t = v_rel - vn * n
+                        ft, xi_t = mindlin_tangential(wall_shear[hslot], n, v_t, dt, delta, fp, pp.G_star, ri, mi, pp.beta, pp.mu_s)
+                        wall_shear[hslot] = xi_t
+                        fc = -fn * n + ft
+                        f += fc
+                        tq += wp.cross(dist * n, ft)
+                        roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
+                        if probe >= 0:
+                            sig += wp.outer(dist * n, fc)
+                        # reaction on the wall, torque about its (moving) frame origin
+                        wp.atomic_add(walls.force, w, -fc)
+                        wp.atomic_add(walls.torque, w, wp.cross(c, -fc))
+                        wp.atomic_add(walls.impulse, w, -fc * dt)
+                        sn = walls.sense_normal[w]
+                        if wp.length_sq(sn) > 0.0:
+                            # contact on the sensing face: particle lies outside it along sn
+                            if wp.dot(-n, sn) > 0.7071:
+                                wp.atomic_add(walls.face_impulse, w, wp.dot(fc, sn) * dt)
+            if touching == 0:
+                wall_shear[hslot] = wp.vec3(0.0)
 
-    if probe >= 0:
-        wp.atomic_add(probes.moment_impulse, probe, sig * dt)
-    f_out[i] = f
-    t_out[i] = tq
-    roll_out[i] = roll
+        # ---------------- bonds (gather through the CSR index)
+        if use_bonds != 0:
+            for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
+                code = bonds.particle_entry[e]
+                b = code / 2
+                if bonds.active[b] != 0:
+                    fb = bonds.force_i[b]
+                    if code % 2 == 0:
+                        f += fb
+                        tq += bonds.torque_i[b]
+                        if probe >= 0:
+                            j = bonds.j[b]
+                            sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), fb)
+                    else:
+                        f -= fb
+                        tq += bonds.torque_j[b]
+                        if probe >= 0:
+                            j = bonds.i[b]
+                            sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), -fb)
+
+        if probe >= 0:
+            wp.atomic_add(probes.moment_impulse, probe, sig * dt)
+        f_out[i] = f
+        t_out[i] = tq
+        roll_out[i] = roll
 
 
 # --------------------------------------------------------------------------- integration
@@ -430,6 +468,8 @@ def integrate_kernel(
     x_ref: wp.array(dtype=wp.vec3),
     half_skin_sq: float,
     rebuild: wp.array(dtype=int),
+    n_items: int,
+    chunk: int,
 ):
     """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt.
 
@@ -441,39 +481,40 @@ def integrate_kernel(
     ``damping`` is Cundall's local non-viscous damping (0 = off, as in EDEM);
     it is only meant for quasi-static relaxation.
     """
-    i = wp.tid()
-    im = particles.inv_mass[i]
-    vi = v[i]
-    if im > 0.0:
-        fi = f[i]
-        ti = tq[i]
-        wi = omega[i]
-        if damping > 0.0:
-            for c in range(3):
-                fi[c] = fi[c] - damping * wp.abs(fi[c]) * wp.sign(vi[c])
-                ti[c] = ti[c] - damping * wp.abs(ti[c]) * wp.sign(wi[c])
-        vi, vc = kahan_add(vi, v_comp[i], fi * (im * dt))
-        v_comp[i] = vc
-        ii = particles.inv_inertia[i]
-        w_new = wi + ti * (ii * dt)
-        # rolling friction: constant torque against omega_hat (the spin at the
-        # start of the step, or the trial spin when at rest); it can stop the
-        # spin within a step but never reverse it, so it also holds a ball at rest
-        m_r = roll[i]
-        axis = wi
-        if wp.length_sq(axis) == 0.0:
-            axis = w_new
-        wl = wp.length(axis)
-        if m_r > 0.0 and wl > 0.0:
-            axis = axis / wl
-            dw = m_r * ii * dt
-            comp = wp.dot(w_new, axis)
-            if comp > 0.0:
-                w_new = w_new - wp.min(dw, comp) * axis
-        v[i] = vi
-        omega[i] = w_new
-    xi, xc = kahan_add(x[i], x_comp[i], vi * dt)
-    x[i] = xi
-    x_comp[i] = xc
-    if wp.length_sq(xi - x_ref[i]) > half_skin_sq:
-        rebuild[0] = 1
+    tid = wp.tid()
+    for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        im = particles.inv_mass[i]
+        vi = v[i]
+        if im > 0.0:
+            fi = f[i]
+            ti = tq[i]
+            wi = omega[i]
+            if damping > 0.0:
+                for c in range(3):
+                    fi[c] = fi[c] - damping * wp.abs(fi[c]) * wp.sign(vi[c])
+                    ti[c] = ti[c] - damping * wp.abs(ti[c]) * wp.sign(wi[c])
+            vi, vc = kahan_add(vi, v_comp[i], fi * (im * dt))
+            v_comp[i] = vc
+            ii = particles.inv_inertia[i]
+            w_new = wi + ti * (ii * dt)
+            # rolling friction: constant torque against omega_hat (the spin at the
+            # start of the step, or the trial spin when at rest); it can stop the
+            # spin within a step but never reverse it, so it also holds a ball at rest
+            m_r = roll[i]
+            axis = wi
+            if wp.length_sq(axis) == 0.0:
+                axis = w_new
+            wl = wp.length(axis)
+            if m_r > 0.0 and wl > 0.0:
+                axis = axis / wl
+                dw = m_r * ii * dt
+                comp = wp.dot(w_new, axis)
+                if comp > 0.0:
+                    w_new = w_new - wp.min(dw, comp) * axis
+            v[i] = vi
+            omega[i] = w_new
+        xi, xc = kahan_add(x[i], x_comp[i], vi * dt)
+        x[i] = xi
+        x_comp[i] = xc
+        if wp.length_sq(xi - x_ref[i]) > half_skin_sq:
+            rebuild[0] = 1

@@ -36,7 +36,7 @@ def _empty_list(n, capacity, device):
 class Contacts:
     """Neighbour list with skin, per-contact tangential history, wall history."""
 
-    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dim: int = 128):
+    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dim: int = 128, wall_skin=None):
         d = model.device
         n = model.particle_count
         self.skin = float(skin)
@@ -49,6 +49,12 @@ class Contacts:
         """Positions at the last build [m], shape [N]."""
         self.wall_shear = wp.zeros(n * max(len(model.walls), 1), dtype=wp.vec3, device=d)
         """Tangential history of particle-wall contacts [m], shape [N*W]."""
+        self.wall_skin = float(wall_skin if wall_skin is not None else 2.0 * model.radius_max)
+        """Distance a wall may move between rebuilds (x2 safety in the masks) [m]."""
+        self.wall_mask = wp.zeros(n, dtype=int, device=d)
+        """Bit w set: wall w is a contact candidate of the particle, shape [N]."""
+        self.wall_offset_ref = wp.zeros(max(len(model.walls), 1), dtype=wp.vec3, device=d)
+        """Wall offsets at the last build [m], shape [W]."""
         self.rebuild_flag = wp.ones(1, dtype=int, device=d)
         self.overflow = wp.zeros(1, dtype=int, device=d)
         self.grid = wp.HashGrid(grid_dim, grid_dim, grid_dim, device=d)
@@ -187,7 +193,13 @@ class Solver:
         self.damping = check_range("damping", damping, 0.0, 1.0, hi_open=True)
         self.neighbor_capacity = int(neighbor_capacity)
         self.probes = probes if probes is not None else _no_probes(model.device)
+        # work items per thread: 1 on CUDA; on the CPU a chunk amortises the
+        # per-thread copy of the kernel arguments that Warp's CPU backend makes
+        self.chunk = 1 if model.device.is_cuda else 256
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
+
+    def _dim(self, n: int) -> int:
+        return (n + self.chunk - 1) // self.chunk
 
     def check_bonds(self, bonds: "Bonds"):
         """Raise when dt exceeds the stability bound of the bonds' axial spring.
@@ -216,15 +228,23 @@ class Solver:
             c.overflow.zero_()
             if c.spare.capacity != c.list.capacity and c.spare.capacity < c.list.capacity:
                 c.spare = _empty_list(m.particle_count, c.list.capacity, d)
-            wp.launch(K.build_neighbors_kernel, dim=m.particle_count,
+            wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
                       inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
-                              c.overflow, c.x_ref], device=d)
+                              c.overflow, c.x_ref, m.particle_count, self.chunk], device=d)
             need = int(c.overflow.numpy()[0])
             if need == 0:
                 break
             c.spare = _empty_list(m.particle_count, int(math.ceil(need * 1.25)), d)
             c.grow_count += 1
         c.list, c.spare = c.spare, c.list
+        if m.wall_data.count:
+            if m.wall_data.count > 31:
+                raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
+            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
+                      inputs=[state.time, m.wall_data, c.wall_offset_ref, 1e30, c.rebuild_flag], device=d)
+            wp.launch(K.wall_mask_kernel, dim=m.particle_count,
+                      inputs=[state.x, m.particles.radius, m.wall_data, 0.5 * c.skin + c.wall_skin, c.wall_mask,
+                              c.wall_offset_ref], device=d)
         c.rebuild_flag.zero_()
         c.rebuild_count += 1
         if self.probes.count > 0:
@@ -237,18 +257,22 @@ class Solver:
         n = m.particle_count
         b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
         if m.wall_data.count:
-            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count, inputs=[state.time, m.wall_data], device=d)
+            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
+                      inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
+                              contacts.rebuild_flag], device=d)
         if b.count:
-            wp.launch(K.bond_kernel, dim=b.count,
-                      inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt], device=d)
-        wp.launch(K.force_kernel, dim=n,
+            wp.launch(K.bond_kernel, dim=self._dim(b.count),
+                      inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt, b.count,
+                              self.chunk], device=d)
+        wp.launch(K.force_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
-                          wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, b.data,
-                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling], device=d)
-        wp.launch(K.integrate_kernel, dim=n,
-                  inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,
-                          self.damping, self.dt, contacts.x_ref, (0.5 * contacts.skin) ** 2, contacts.rebuild_flag],
+                          wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
+                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling, n, self.chunk],
                   device=d)
+        wp.launch(K.integrate_kernel, dim=self._dim(n),
+                  inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,
+                          self.damping, self.dt, contacts.x_ref, (0.5 * contacts.skin) ** 2, contacts.rebuild_flag,
+                          n, self.chunk], device=d)
         wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt], device=d)
         state.step_count += 1
         wp.capture_if(contacts.rebuild_flag, on_true=lambda: self.rebuild(state, contacts))

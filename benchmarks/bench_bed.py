@@ -1,0 +1,93 @@
+"""Throughput of a dense bed: particle-steps per second.
+
+A simple-cubic bed of touching soil particles (radius 4 mm, 0.1 % overlap,
+about 6 contacts each -- the coordination of a settled bed) in a box of five
+wall plates, under gravity, with Hertz-Mindlin + history + rolling friction;
+with --bonds, the study's parallel bonds on every touching pair (~6 per
+particle).  Prints one table row per configuration.
+
+    python benchmarks/bench_bed.py --device cpu --n 25000
+    python benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 400
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import platform
+import time
+
+import numpy as np
+import warp as wp
+
+import dem_warp as dw
+from dem_warp import geometry
+
+R = 0.004
+
+
+def build(n, device, bonds):
+    side = int(round(n ** (1 / 3)))
+    nx, ny = side, side
+    nz = int(np.ceil(n / (nx * ny)))
+    s = 2 * R * 0.999
+    g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+    # z-fastest ordering in memory is spatially coherent
+    x = (g * s + R).astype(np.float64)[:n]
+    b = dw.ModelBuilder()
+    b.add_material(dw.Material("soil", 2600.0, 9.6e6, 0.27))
+    b.add_material(dw.Material("plastic", 1000.0, 1e8, 0.4))
+    b.set_interaction("soil", "soil", dw.Interaction(0.25, 0.42, 0.14))
+    b.set_interaction("soil", "plastic", dw.Interaction(0.34, 0.23, 0.07))
+    b.add_particles(x, R, "soil")
+    hi = x.max(0) + R
+    for name, (v, t) in geometry.open_box_plates([0, 0, 0], [hi[0], hi[1], hi[2] * 1.5]).items():
+        b.add_wall(dw.Wall(name, v, t, "plastic"))
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=4.04486e-5)
+    contacts = solver.contacts(state)
+    bl = None
+    if bonds:
+        p = dw.bond_params(7.85e8, 7.42e8, 5.65e7, 5.39e7, 0.0048)
+        bl = dw.Bonds.form(model, state, contacts, p, contact_radius=1.05 * R)
+    return model, state, solver, contacts, bl
+
+
+def measure(n, device, bonds, steps, warmup):
+    model, state, solver, contacts, bl = build(n, device, bonds)
+    for _ in range(warmup):
+        solver.step(state, contacts, bl)
+    wp.synchronize_device(device)
+    r0 = contacts.rebuild_count
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        solver.step(state, contacts, bl)
+    wp.synchronize_device(device)
+    el = time.perf_counter() - t0
+    nb = bl.count / model.particle_count if bl else 0.0
+    return dict(n=model.particle_count, bonds_per_particle=2 * nb, steps=steps, seconds=el,
+                psps=model.particle_count * steps / el, rebuilds=contacts.rebuild_count - r0)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--n", type=int, nargs="+", default=[25000])
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--modes", nargs="+", default=["unbonded", "bonded"])
+    a = ap.parse_args(argv)
+    wp.init()
+    dev = wp.get_device(a.device)
+    name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
+    print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}")
+    print(f"{'mode':<10} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'seconds':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
+    for n in a.n:
+        for mode in a.modes:
+            r = measure(n, a.device, mode == "bonded", a.steps, a.warmup)
+            print(f"{mode:<10} {r['n']:>10} {r['bonds_per_particle']:>8.2f} {r['steps']:>6} {r['seconds']:>9.3f} "
+                  f"{r['psps']:>17.3e} {r['rebuilds']:>8}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
