@@ -36,6 +36,7 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
             "nbr_shear": contacts.list.shear.numpy(), "x_ref": contacts.x_ref.numpy(),
             "wall_shear": contacts.wall_shear.numpy(), "skin": np.array([contacts.skin]),
             "rebuild_count": np.array([contacts.rebuild_count], dtype=np.int64),
+            "wall_mask": contacts.wall_mask.numpy(), "wall_offset_ref": contacts.wall_offset_ref.numpy(),
         })
     if bonds is not None:
         out.update(bonds.to_numpy())
@@ -101,6 +102,15 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     c.wall_shear.assign(wp.array(np.asarray(arrays["wall_shear"], np.float32), dtype=wp.vec3, device=d))
     c.rebuild_flag.zero_()
     c.rebuild_count = int(np.asarray(arrays["rebuild_count"])[0])
+    if "wall_mask" in arrays and len(np.asarray(arrays["wall_mask"])) == m.particle_count:
+        c.wall_mask.assign(wp.array(np.asarray(arrays["wall_mask"], np.int32), dtype=int, device=d))
+        ref = np.asarray(arrays["wall_offset_ref"], np.float32)
+        if len(ref) == c.wall_offset_ref.shape[0]:
+            c.wall_offset_ref.assign(wp.array(ref, dtype=wp.vec3, device=d))
+        else:
+            c.wall_mask.fill_(-1)
+    else:  # masks unknown (e.g. other walls): every wall is a candidate until the next build
+        c.wall_mask.fill_(-1)
     # the hash grid is only used inside rebuild(), which builds it afresh
     if solver.probes.count > 0:
         from . import kernels as K
@@ -114,3 +124,48 @@ def restore_bonds(model: Model, arrays: dict, params) -> Bonds | None:
     b = Bonds(model, np.asarray(arrays["bond_pairs"]).reshape(-1, 2), params)
     b.load_numpy(arrays)
     return b
+
+
+def subset(arrays: dict, keep: np.ndarray) -> dict:
+    """The checkpoint arrays of the particles where ``keep`` is True.
+
+    Neighbour slots and bonds that point at removed particles are dropped and
+    the rest renumbered, so the tangential history and bond state of the kept
+    pairs survive (used when a sensor is inserted into a settled bed)."""
+    keep = np.asarray(keep, bool)
+    n = len(keep)
+    new_id = np.full(n, -1, dtype=np.int64)
+    new_id[keep] = np.arange(int(keep.sum()))
+    out = dict(arrays)
+    for k, a in arrays.items():
+        a = np.asarray(a)
+        if k in ("nbr_count", "nbr_index", "nbr_shear", "bond_pairs") or k.startswith("bond_"):
+            continue
+        if a.ndim >= 1 and a.shape[0] == n and k not in ("time", "step_count"):
+            out[k] = a[keep]
+    if "nbr_count" in arrays:
+        cap = int(np.asarray(arrays["nbr_capacity"])[0])
+        cnt = np.asarray(arrays["nbr_count"])
+        idx = np.asarray(arrays["nbr_index"]).reshape(n, cap)
+        sh = np.asarray(arrays["nbr_shear"]).reshape(n, cap, 3)
+        slot = np.arange(cap)[None, :]
+        mapped = np.where(slot < cnt[:, None], new_id[idx], -1)
+        valid = mapped >= 0
+        order = np.argsort(~valid, axis=1, kind="stable")
+        mapped = np.take_along_axis(mapped, order, 1)[keep]
+        sh = np.take_along_axis(sh, order[:, :, None], 1)[keep]
+        c2 = valid.sum(1)[keep]
+        mapped = np.where(np.arange(cap)[None, :] < c2[:, None], mapped, 0)
+        out["nbr_count"] = c2.astype(np.int32)
+        out["nbr_index"] = mapped.reshape(-1).astype(np.int32)
+        out["nbr_shear"] = sh.reshape(-1, 3)
+    if "wall_shear" in arrays:
+        w = np.asarray(arrays["wall_shear"]).reshape(n, -1, 3)
+        out["wall_shear"] = w[keep].reshape(-1, 3)
+    if "bond_pairs" in arrays:
+        bp = np.asarray(arrays["bond_pairs"]).reshape(-1, 2)
+        ok = (new_id[bp[:, 0]] >= 0) & (new_id[bp[:, 1]] >= 0) if len(bp) else np.zeros(0, bool)
+        out["bond_pairs"] = new_id[bp[ok]] if len(bp) else bp
+        for k in ("bond_fn", "bond_ft", "bond_mn", "bond_mt", "bond_active"):
+            out[k] = np.asarray(arrays[k])[ok]
+    return out

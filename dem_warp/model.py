@@ -248,6 +248,12 @@ class Model:
                 return k
         raise ConfigError("wall", name, f"unknown wall; known: {[w.name for w in self.walls]}")
 
+    def set_wall_vertices(self, index: int, vertices):
+        """Replace a wall's mesh vertices (same topology) and refit its BVH [m]."""
+        mesh = self._meshes[index]
+        mesh.points.assign(wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=self.device))
+        mesh.refit()
+
     def rayleigh_time_step(self) -> float:
         """Smallest Rayleigh time step over the particles [s]."""
         mats = self.material_table.materials

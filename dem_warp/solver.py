@@ -201,18 +201,35 @@ class Solver:
     def _dim(self, n: int) -> int:
         return (n + self.chunk - 1) // self.chunk
 
-    def check_bonds(self, bonds: "Bonds"):
-        """Raise when dt exceeds the stability bound of the bonds' axial spring.
+    def bond_time_step_bound(self, bonds: "Bonds") -> float:
+        """Largest stable dt for these bonds [s] (Gershgorin bounds, symplectic Euler).
 
-        Symplectic Euler is stable for omega dt < 2; a particle with z bonds of
-        stiffness S_n A has omega^2 <= z S_n A / m.  We require dt <= 1/omega
-        with z = 12 (a margin of 2 and room for dense packings).
+        Symplectic Euler is stable for omega dt < 2.  For a particle with z
+        bonds, omega^2 <= 2 z k / m for translation (k = max(S_n, S_t) A) and
+        omega^2 <= 2 z (S_t A l^2 + S_n J/2) / I for rotation (l: lever of the
+        bond's shear force, about the particle radius; I = 2/5 m R^2), with z
+        the largest bond count of any particle.  In a bonded lattice
+        (tests/test_bonds.py) the rotational bound is sharp: just above it a
+        mode rings without decay.
         """
         p = bonds.params
-        m_min = float(self.model.mass_np.min())
-        bound = 1.0 / math.sqrt(12.0 * max(p.normal_stiffness, p.shear_stiffness) * p.area / m_min)
+        m = self.model
+        z = int(np.bincount(bonds.pairs.ravel(), minlength=m.particle_count).max())
+        k = max(p.normal_stiffness, p.shear_stiffness) * p.area
+        m_min = float(m.mass_np.min())
+        i = 0.4 * m.mass_np * m.radius_np**2
+        k_rot = p.shear_stiffness * p.area * m.radius_np**2 + 0.5 * p.normal_stiffness * p.polar_moment
+        w2_rot = float(np.max(2.0 * z * k_rot / i))
+        return min(2.0 / math.sqrt(2.0 * z * k / m_min), 2.0 / math.sqrt(w2_rot)), z
+
+    def check_bonds(self, bonds: "Bonds"):
+        """Raise ConfigError when dt exceeds :meth:`bond_time_step_bound`."""
+        if bonds is None or bonds.count == 0:
+            return
+        bound, z = self.bond_time_step_bound(bonds)
         if self.dt > bound:
-            raise ConfigError("dt", self.dt, f"must not exceed {bound:.4g} s for these bonds (1/sqrt(12 S A / m_min))")
+            raise ConfigError("dt", self.dt, f"must not exceed {bound:.4g} s, the stability bound of these bonds "
+                              f"(z = {z} bonds on one particle; see Solver.bond_time_step_bound)")
 
     def contacts(self, state: State) -> Contacts:
         c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity)

@@ -267,3 +267,35 @@ def test_restart_gives_identical_steps(device, tmp_path):
     else:  # GPU atomics in wall sums may reorder; the particle path is still deterministic
         for a, b_ in zip(ref, got):
             np.testing.assert_allclose(a, b_, rtol=1e-5, atol=1e-9)
+
+
+def lattice_block(device, dt, steps):
+    """8^3 simple-cubic bonded block (z = 6) at rest on nothing, after a small kick."""
+    g = np.stack(np.meshgrid(*[np.arange(6)] * 3, indexing="ij"), -1).reshape(-1, 3) * 2 * R * 0.999
+    vel = np.random.default_rng(5).normal(0, 1e-3, g.shape)
+    model, state, solver, c, bonds, p = bonded(device, g, velocity=vel, dt=dt)
+    solver.dt = dt
+    ke0 = state.kinetic_energy(model)
+    for _ in range(steps):
+        solver.step(state, c, bonds)
+    return solver, bonds, state.kinetic_energy(model) / ke0
+
+
+def test_bond_time_step_bound_is_sharp(device):
+    """Below the rotational Gershgorin bound the (Hertz-damped) block comes to
+    rest; 20 % above it a mode grows or rings -- the bound the solver enforces."""
+    solver, bonds, _ = lattice_block(device, 1e-5, 1)
+    bound, z = solver.bond_time_step_bound(bonds)
+    assert z == 6
+    # 2 / sqrt(2 z (S_t A R^2 + S_n J/2) / I) for the study's bonds
+    p = bonds.params
+    m = SOIL[0] * 4 / 3 * math.pi * R**3
+    ref = 2 / math.sqrt(2 * 6 * (p.shear_stiffness * p.area * R**2 + 0.5 * p.normal_stiffness * p.polar_moment) / (0.4 * m * R**2))
+    assert bound == pytest.approx(ref, rel=1e-6)
+    _, _, ratio_below = lattice_block(device, 0.9 * bound, int(0.08 / (0.9 * bound)))
+    _, _, ratio_above = lattice_block(device, 1.2 * bound, int(0.08 / (1.2 * bound)))
+    assert ratio_below < 1e-2
+    assert ratio_above > 1.0
+    with pytest.raises(dw.ConfigError, match="stability bound"):
+        solver.dt = 1.2 * bound
+        solver.check_bonds(bonds)

@@ -1,0 +1,159 @@
+"""Particle factory: fill the bin, settle, strike off, relax, bond, save the 0-moment state.
+
+``prepare(cfg)`` (``dem-warp prepare SCENE``) writes one netCDF file per
+soil depth; every run of that depth starts from it.  Steps:
+
+1. fill a column of height ``overfill x fill_height`` with a jittered
+   simple-cubic lattice (spacing 2.04 R_max), leaving out the board's volume;
+2. settle under gravity (no bonds; step ``dt_factor x dt``) until the rms
+   speed falls below ``velocity_threshold`` or ``settle_time`` has passed;
+3. strike off every particle whose top lies above the fill height;
+4. relax for ``relax_time`` at the run's dt, then form bonds between all
+   pairs within the contact radius, clear all motion (the "0-moment") and
+   save positions, contact history and bonds.
+
+The board is in place while the soil settles (it is fixed relative to the
+floor in every run of a depth); the sensor is not -- it is inserted at run
+time (see :mod:`dem_warp.runner`).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from . import checkpoint
+from .model import ModelBuilder
+from .scene import SceneConfig
+from .scenebuild import add_materials, add_walls, box_distance
+from .solver import Bonds, Solver, bond_params
+
+
+def prepared_path(cfg: SceneConfig) -> Path:
+    d = cfg.base_dir() / cfg.output.prepared_dir if not Path(cfg.output.prepared_dir).is_absolute() else Path(cfg.output.prepared_dir)
+    return d / f"{cfg.name}-depth{round(cfg.soil.depth * 1000):d}mm-{cfg.preparation_key()}.nc"
+
+
+def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
+    r = cfg.soil.radius
+    rmax = r * (1 + cfg.soil.radius_spread)
+    s = 2.04 * rmax
+    L = np.asarray(cfg.bin.size)
+    top = min(cfg.fill_height * cfg.prepare.overfill, L[2] - rmax)
+    axes = [np.arange(rmax * 1.02, L[i] - rmax * 1.02 + 1e-12, s) for i in range(2)]
+    axes.append(np.arange(rmax * 1.02, top + 1e-12, s))
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    g = g + rng.uniform(-0.01 * rmax, 0.01 * rmax, g.shape)
+    half = 0.5 * np.asarray(cfg.board.size)
+    g = g[box_distance(g, cfg.board_center, half) > 1.05 * rmax]
+    radius = r * (1 + cfg.soil.radius_spread * rng.uniform(-1, 1, len(g))) if cfg.soil.radius_spread else np.full(len(g), r)
+    return g, radius
+
+
+def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time=0.0, sensor=False, velocity=None):
+    b = ModelBuilder(gravity=cfg.gravity)
+    add_materials(b, cfg)
+    b.add_particles(x, radius, cfg.soil.material, velocity=velocity)
+    add_walls(b, cfg, moving=moving, start_time=start_time, sensor=sensor)
+    return b.finalize(device)
+
+
+def _progress(total, desc, enabled):
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+    return tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True, disable=None, file=sys.stderr)
+
+
+def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle"):
+    steps = int(math.ceil(t_max / solver.dt))
+    bar = _progress(steps, desc, progress)
+    v_rms = float("nan")
+    k = 0
+    for k in range(1, steps + 1):
+        solver.step(state, contacts)
+        if k % check_every == 0 or k == steps:
+            v = state.v.numpy()
+            v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
+            if bar is not None:
+                bar.update(check_every if k % check_every == 0 else k % check_every)
+                bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
+            if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
+                break
+    if bar is not None:
+        bar.close()
+    return k, v_rms
+
+
+def packing_fraction(cfg: SceneConfig, x, radius) -> float:
+    """Solid fraction of the band 0.2-0.8 x fill height, 2 R_max from the walls, outside the board [-]."""
+    H = cfg.fill_height
+    rmax = float(radius.max())
+    lo = np.array([2 * rmax, 2 * rmax, 0.2 * H])
+    hi = np.array([cfg.bin.size[0] - 2 * rmax, cfg.bin.size[1] - 2 * rmax, 0.8 * H])
+    inside = np.all((x > lo) & (x < hi), axis=1)
+    vol = np.prod(hi - lo)
+    half = 0.5 * np.asarray(cfg.board.size)
+    blo = np.maximum(np.asarray(cfg.board_center) - half, lo)
+    bhi = np.minimum(np.asarray(cfg.board_center) + half, hi)
+    vol -= np.prod(np.maximum(bhi - blo, 0))
+    return float(np.sum(4 / 3 * math.pi * radius[inside] ** 3) / vol)
+
+
+def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print) -> Path:
+    """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path."""
+    device = wp.get_device(device)
+    t_wall = time.perf_counter()
+    rng = np.random.default_rng(cfg.prepare.seed)
+    x, radius = lattice(cfg, rng)
+    log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
+    vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
+    model = build_model(cfg, x, radius, device, velocity=vel)
+    dt_settle = cfg.time.dt * cfg.prepare.dt_factor
+    solver = Solver(model, dt=dt_settle)
+    state = model.state()
+    contacts = solver.contacts(state)
+    steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
+                          progress=progress)
+    log(f"prepare: settled for {state.t:.3f} s ({steps} steps), rms speed {v_rms:.2e} m/s")
+    # strike off above the fill height
+    xs = state.x.numpy().astype(np.float64)
+    keep = xs[:, 2] + radius <= cfg.fill_height
+    log(f"prepare: struck off {int((~keep).sum())} particles above {cfg.fill_height:.3f} m")
+    model = build_model(cfg, xs[keep], radius[keep], device, velocity=state.v.numpy()[keep])
+    solver = Solver(model, dt=cfg.time.dt)
+    state = model.state()
+    contacts = solver.contacts(state)
+    settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax")
+    state.clear_motion()
+    bonds = None
+    b = cfg.soil.bonds
+    if b is not None and b.enabled:
+        params = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress, b.critical_shear_stress,
+                             b.radius)
+        solver.rebuild(state, contacts)
+        bonds = Bonds.form(model, state, contacts, params, contact_radius=b.contact_radius_factor * model.radius_np,
+                           materials=[model.material_table.id(cfg.soil.material)])
+        solver.check_bonds(bonds)
+    xf = state.x.numpy().astype(np.float64)
+    phi = packing_fraction(cfg, xf, model.radius_np)
+    top = float(np.max(xf[:, 2] + model.radius_np))
+    nb = bonds.count if bonds else 0
+    log(f"prepare: {model.particle_count} particles, surface at {top:.4f} m, packing fraction {phi:.3f}, "
+        f"{nb} bonds ({2 * nb / model.particle_count:.2f} per particle)")
+    state.time.zero_()
+    state.step_count = 0
+    path = Path(out) if out else prepared_path(cfg)
+    checkpoint.save(path, state, contacts, bonds,
+                    extra={"radius": model.radius_np, "material": model.material_np.astype(np.int32)},
+                    attrs={"kind": "0-moment state", "scene": cfg.name, "preparation_key": cfg.preparation_key(),
+                           "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
+                           "bond_count": nb, "packing_fraction": phi, "surface_height": top,
+                           "device": str(device), "wall_seconds": time.perf_counter() - t_wall,
+                           "wall_names": ",".join(w.name for w in model.walls)})
+    log(f"prepare: wrote {path} ({time.perf_counter() - t_wall:.1f} s)")
+    return path

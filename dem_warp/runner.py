@@ -1,0 +1,445 @@
+"""One vibration run of a scene: 0-moment state -> sensor -> vibration -> netCDF.
+
+    path = run_scene("scenes/quickstart.toml", device="cpu", overrides=["board.frequency=13"])
+
+1. The 0-moment state of the scene's soil depth is loaded (built first, and
+   said so, if missing).
+2. The sensor is *inserted*: particles whose centres lie inside its disk
+   are removed, all bonds are released, and the sensor grows from 30 % to
+   full size about its centre over the first half of
+   ``time.sensor_relax_time`` (pushing the partly overlapping particles
+   aside), then the unbonded bed relaxes under gravity with the board at
+   rest, so the soil presses on the sensor as packed soil does on a buried
+   one (removing every overlapping particle would leave a void).  Then the bonds
+   form again by the same rule (within the contact radius), motion is
+   cleared, and the board starts.  The sensor reading averaged over the
+   second half of the relaxation is the static offset subtracted from its
+   record (the bench sensor is zeroed before each test); the last quarter
+   of the relaxation is that averaging window.  Moving the sensor
+   costs one such relaxation per run instead of a 2 s settling per distance.
+   Without a sensor the 0-moment state (with its bonds) is used as it is.
+3. The board moves as x(t) = A sin(2 pi f t) for ``time.duration``.  Every
+   sample period (1/sample_rate) the record takes the mean, over that
+   period, of the sensing faces' normal force / area (sensor, board face)
+   and of the probes' stress; the board's displacement at the sample time;
+   the mean force on the board; the intact bond count.
+4. Every ``time.checkpoint_interval`` (at a sample boundary) a checkpoint is
+   written with everything needed to continue, and the output file is
+   rewritten with the samples so far (attribute ``complete = 0``).  Ctrl-C or
+   SIGTERM writes the samples so far and stops; ``resume=True`` continues
+   from the last checkpoint and gives the same record as an uninterrupted
+   run (bit-identical on the CPU).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+import xarray as xr
+
+from . import __version__, checkpoint
+from . import kernels as K
+from .factory import build_model, prepare, prepared_path
+from .scene import SceneConfig, load_scene
+from .scenebuild import cylinder_distance_x
+from .solver import Solver, bond_params
+
+COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
+
+
+def run_name(cfg: SceneConfig) -> str:
+    sens = f"_L{round(cfg.sensor.distance * 1000):d}mm" if cfg.sensor.enabled else "_probes"
+    return (f"{cfg.name}_A{cfg.board.amplitude * 1000:g}mm_f{cfg.board.frequency:g}Hz"
+            f"_H{round(cfg.soil.depth * 1000):d}mm{sens}")
+
+
+def default_output(cfg: SceneConfig) -> Path:
+    d = Path(cfg.output.dir)
+    if not d.is_absolute():
+        d = cfg.base_dir() / d if cfg.source and not Path(cfg.output.dir).exists() and False else d
+    return d / f"{run_name(cfg)}.nc"
+
+
+class _Stop(Exception):
+    pass
+
+
+class Run:
+    """A vibration run; ``execute()`` returns the output path."""
+
+    def __init__(self, cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=None):
+        self.cfg = cfg
+        self.device = wp.get_device(device)
+        self.out = Path(out) if out else default_output(cfg)
+        self.ckpt = self.out.with_suffix(".ckpt.nc")
+        self.progress = progress
+        self.log = log or (lambda msg: print(msg, file=sys.stderr))
+
+    # ------------------------------------------------------------------ setup
+    def _channels(self):
+        """(distance, kind, source) for every pressure channel, sorted by distance."""
+        cfg = self.cfg
+        ch = []
+        if 0.0 in cfg.probes.distances:
+            ch.append((0.0, "board", ("wall", "board")))
+        if cfg.sensor.enabled:
+            ch.append((cfg.sensor.distance, "sensor", ("wall", "sensor")))
+        taken = {round(d, 9) for d, _, _ in ch}
+        for k, d in enumerate(cfg.probes.distances):
+            if round(d, 9) not in taken:
+                ch.append((d, "probe", ("probe", k)))
+        return sorted(ch, key=lambda c: c[0])
+
+    def _setup(self, arrays):
+        cfg = self.cfg
+        relax = cfg.time.sensor_relax_time if cfg.sensor.enabled else 0.0
+        self.relax = relax
+        x = np.asarray(arrays["x"], np.float64)
+        radius = np.asarray(arrays["radius"], np.float64)
+        model = build_model(cfg, x, radius, self.device, moving=True, start_time=relax, sensor=cfg.sensor.enabled)
+        self.model = model
+        pr = K.Probes()
+        centers = cfg.probe_centers()
+        pr.count = len(centers)
+        d = self.device
+        pr.center = wp.array(np.asarray(centers, np.float32).reshape(-1, 3) if centers else np.zeros((1, 3), np.float32),
+                             dtype=wp.vec3, device=d)
+        pr.radius = float(cfg.probes.radius)
+        pr.particle_probe = wp.full(model.particle_count, -1, dtype=int, device=d)
+        pr.moment_impulse = wp.zeros(max(pr.count, 1), dtype=wp.mat33, device=d)
+        self.probes = pr
+        self.solver = Solver(model, dt=cfg.time.dt, probes=pr)
+        b = cfg.soil.bonds
+        self.bond_params = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress,
+                                       b.critical_shear_stress, b.radius) if b is not None and b.enabled else None
+        # walls may differ from the preparation (the sensor is added last): pad the wall history
+        nw = max(len(model.walls), 1)
+        ws = np.asarray(arrays["wall_shear"]).reshape(model.particle_count, -1, 3)
+        if ws.shape[1] != nw:
+            pad = np.zeros((model.particle_count, nw, 3), np.float32)
+            pad[:, : min(nw, ws.shape[1])] = ws[:, :nw]
+            arrays = dict(arrays, wall_shear=pad.reshape(-1, 3))
+            arrays.pop("wall_mask", None)
+        self.state = checkpoint.restore_state(model, arrays)
+        self.contacts = checkpoint.restore_contacts(self.solver, arrays)
+        self.bonds = checkpoint.restore_bonds(model, arrays, self.bond_params) if self.bond_params else None
+        if self.bonds is not None:
+            self.solver.check_bonds(self.bonds)
+        if "wall_mask" not in arrays:
+            self.solver.rebuild(self.state, self.contacts)
+        self.channels = self._channels()
+        self.w_board = model.wall_index("board")
+        self.w_sensor = model.wall_index("sensor") if cfg.sensor.enabled else -1
+        self.fs = cfg.time.sample_rate
+        self.n_samples = int(round(cfg.time.duration * self.fs))
+        self.steps_total = int(math.ceil((relax + cfg.time.duration) / cfg.time.dt - 1e-9))
+
+    def _initial_arrays(self):
+        cfg = self.cfg
+        path = prepared_path(cfg)
+        if path.exists():
+            self.log(f"run: using the 0-moment state {path}")
+        else:
+            self.log(f"run: no 0-moment state for depth {cfg.soil.depth * 1000:g} mm; preparing {path}")
+            prepare(cfg, self.device, out=path, progress=self.progress, log=self.log)
+        arrays, attrs = checkpoint.load(path)
+        self.prepared_file = str(path)
+        if cfg.sensor.enabled:
+            c = cfg.sensor_center()
+            dist = cylinder_distance_x(np.asarray(arrays["x"], np.float64), c, 0.5 * cfg.sensor.diameter,
+                                       cfg.sensor.thickness)
+            keep = dist > 0.0
+            self.removed = int((~keep).sum())
+            arrays = checkpoint.subset(arrays, keep)
+            for k in [k for k in arrays if k.startswith("bond_")]:
+                arrays.pop(k)  # released while the soil closes in; formed again after the relaxation
+            self.log(f"run: inserted the sensor at L_V = {cfg.sensor.distance * 1000:g} mm, removing {self.removed} "
+                     f"particles; relaxing {self.cfg.time.sensor_relax_time * 1000:g} ms unbonded, then bonding")
+        else:
+            self.removed = 0
+        for k in ("v", "omega", "v_comp"):
+            arrays[k] = np.zeros_like(np.asarray(arrays[k]))
+        arrays["time"] = np.zeros(1)
+        arrays["step_count"] = np.zeros(1, np.int64)
+        return arrays
+
+    def _grow_sensor(self, frac, k):
+        """Scale the sensor mesh about its centre: 30 % at frac 0, full size at 1."""
+        w = self.w_sensor
+        if w < 0:
+            return
+        s0 = 0.3
+        scale = s0 + (1.0 - s0) * min(frac, 1.0)
+        wall = self.model.walls[w]
+        c = np.asarray(self.cfg.sensor_center())
+        self.model.set_wall_vertices(w, c + scale * (np.asarray(wall.vertices) - c))
+        if k % 10 == 0 or frac >= 1.0:
+            self.solver.rebuild(self.state, self.contacts)  # refresh the wall-candidate masks
+
+    def _form_bonds(self):
+        """Bond formation after the sensor relaxation; clears all motion (the 0-moment)."""
+        b = self.cfg.soil.bonds
+        if self.bonds is None and self.bond_params is not None:
+            from .solver import Bonds
+            self.solver.rebuild(self.state, self.contacts)
+            self.bonds = Bonds.form(self.model, self.state, self.contacts, self.bond_params,
+                                    contact_radius=b.contact_radius_factor * self.model.radius_np,
+                                    materials=[self.model.material_table.id(self.cfg.soil.material)])
+            self.solver.check_bonds(self.bonds)
+        self.state.clear_motion()
+        return self.bonds
+
+    # ------------------------------------------------------------------ sampling
+    def _zero_accumulators(self):
+        wd = self.model.wall_data
+        wd.impulse.zero_()
+        wd.face_impulse.zero_()
+        self.probes.moment_impulse.zero_()
+
+    def _read_channels(self, interval):
+        """Mean pressure [Pa] per channel and probe stress [Pa] over ``interval`` seconds."""
+        wd = self.model.wall_data
+        face = wd.face_impulse.numpy()
+        imp = wd.impulse.numpy()
+        mom = self.probes.moment_impulse.numpy().astype(np.float64)
+        vol = 4.0 / 3.0 * math.pi * self.cfg.probes.radius ** 3
+        p = np.zeros(len(self.channels))
+        st = np.full((len(self.channels), 6), np.nan)
+        for c, (_, kind, src) in enumerate(self.channels):
+            if src[0] == "wall":
+                w = self.model.wall_index(src[1])
+                p[c] = face[w] / interval / self.model.walls[w].sense_area
+            else:
+                sig = mom[src[1]] / (vol * interval)  # Love-Weber mean stress, tension positive
+                sig = 0.5 * (sig + sig.T)
+                st[c] = [sig[0, 0], sig[1, 1], sig[2, 2], sig[0, 1], sig[0, 2], sig[1, 2]]
+                p[c] = -sig[0, 0]  # pressure on a face normal to x, compression positive
+        board_force = imp[self.w_board] / interval
+        return p, st, board_force
+
+    # ------------------------------------------------------------------ main loop
+    def execute(self, resume=False) -> Path:
+        cfg = self.cfg
+        t_wall0 = time.perf_counter()
+        rec = None
+        if resume and self.ckpt.exists():
+            arrays, attrs = checkpoint.load(self.ckpt)
+            if attrs.get("scene_json") != json.dumps(cfg.to_dict(), sort_keys=True, default=str):
+                raise ValueError(f"{self.ckpt} belongs to a different scene/parameter set; remove it or rerun without --resume")
+            self.removed = int(attrs.get("removed_particles", 0))
+            self.prepared_file = attrs.get("prepared_file", "")
+            self._setup(arrays)
+            rec = {k[4:]: np.asarray(arrays[k]) for k in arrays if k.startswith("rec_")}
+            sample = int(np.asarray(arrays["rec_sample"])[0])
+            self.log(f"run: resuming {self.out} from t = {self.state.t:.4f} s (sample {sample}/{self.n_samples})")
+        else:
+            if resume:
+                self.log(f"run: no checkpoint {self.ckpt}; starting from the beginning")
+            self._setup(self._initial_arrays())
+            sample = 0
+        nch = len(self.channels)
+        if rec is None:
+            rec = {"pressure": np.full((self.n_samples, nch), np.nan), "stress": np.full((self.n_samples, nch, 6), np.nan),
+                   "board_force": np.full((self.n_samples, 3), np.nan), "bond_count": np.full(self.n_samples, -1, np.int64),
+                   "offset": np.zeros(nch), "sample": np.zeros(1, np.int64)}
+            snaps = self._snapshot_times()
+            rec["snap_x"] = np.full((len(snaps), self.model.particle_count, 3), np.nan, np.float32)
+            rec["snap_v"] = np.full_like(rec["snap_x"], np.nan)
+            rec["snap_f"] = np.full_like(rec["snap_x"], np.nan)
+            rec["snap_done"] = np.zeros(len(snaps), np.int64)
+        self.rec = rec
+        snaps = self._snapshot_times()
+        dt = cfg.time.dt
+        state, solver, contacts, bonds = self.state, self.solver, self.contacts, self.bonds
+        samples_per_ckpt = max(1, int(round(cfg.time.checkpoint_interval * self.fs)))
+        bar = None
+        if self.progress:
+            from tqdm.auto import tqdm
+            bar = tqdm(total=self.steps_total, initial=state.step_count, desc=run_name(cfg), unit="step",
+                       dynamic_ncols=True, disable=None, file=sys.stderr)
+        stop = {"flag": False}
+
+        def _sigterm(signum, frame):
+            stop["flag"] = True
+
+        old = signal.signal(signal.SIGTERM, _sigterm) if _main_thread() else None
+        half_relax_step = int(round(0.75 * self.relax / dt))
+        relax_steps = int(round(self.relax / dt))
+        grow_steps = int(round(0.5 * self.relax / dt))
+        acc_t = 0.0
+        if state.step_count >= relax_steps:
+            self._zero_accumulators()  # checkpoints are taken at sample boundaries
+        t_last = time.perf_counter()
+        step_last = state.step_count
+        try:
+            while sample < self.n_samples:
+                if stop["flag"]:
+                    raise KeyboardInterrupt
+                solver.step(state, contacts, bonds)
+                k = state.step_count
+                acc_t += dt
+                if k <= relax_steps:
+                    if k <= grow_steps:
+                        self._grow_sensor(k / grow_steps, k)
+                    if k == half_relax_step:
+                        self._zero_accumulators()
+                        acc_t = 0.0
+                    if k == relax_steps:
+                        if relax_steps > 0 and acc_t > 0:
+                            p, _, _ = self._read_channels(acc_t)
+                            rec["offset"][:] = [p[c] if self.channels[c][1] == "sensor" else 0.0 for c in range(nch)]
+                        self._zero_accumulators()
+                        acc_t = 0.0
+                        bonds = self._form_bonds()
+                    continue
+                t_vib = (k - relax_steps) * dt
+                for s_i, ts in enumerate(snaps):
+                    if rec["snap_done"][s_i] == 0 and t_vib >= ts - 0.5 * dt:
+                        self._snapshot(s_i)
+                if t_vib >= (sample + 1) / self.fs - 0.5 * dt:
+                    p, st, fb = self._read_channels(acc_t)
+                    rec["pressure"][sample] = p - rec["offset"]
+                    rec["stress"][sample] = st
+                    rec["board_force"][sample] = fb
+                    rec["bond_count"][sample] = bonds.intact() if bonds is not None else 0
+                    sample += 1
+                    rec["sample"][0] = sample
+                    self._zero_accumulators()
+                    acc_t = 0.0
+                    if not np.all(np.isfinite(p)):
+                        raise FloatingPointError(f"non-finite pressure at t = {state.t:.4f} s: the run is unstable; reduce time.dt")
+                    if sample % samples_per_ckpt == 0 and sample < self.n_samples:
+                        self._checkpoint(sample)
+                        self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
+                if bar is not None and (k % 200 == 0):
+                    now = time.perf_counter()
+                    bar.update(k - bar.n)
+                    bar.set_postfix(t=f"{t_vib:.3f}s", sps=f"{(k - step_last) / max(now - t_last, 1e-9):.0f}")
+                    t_last, step_last = now, k
+        except KeyboardInterrupt:
+            if bar is not None:
+                bar.close()
+            path = self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
+            self.log(f"run: stopped at sample {sample}/{self.n_samples}; wrote {path}; "
+                     f"continue with `dem-warp run ... --resume` (from {self.ckpt})")
+            raise
+        finally:
+            if old is not None:
+                signal.signal(signal.SIGTERM, old)
+        if bar is not None:
+            bar.update(self.steps_total - bar.n)
+            bar.close()
+        path = self._write(sample, complete=True, wall=time.perf_counter() - t_wall0)
+        if self.ckpt.exists():
+            self.ckpt.unlink()
+        self.log(f"run: wrote {path} ({time.perf_counter() - t_wall0:.1f} s wall, {self.model.particle_count} particles)")
+        return path
+
+    # ------------------------------------------------------------------ snapshots / output
+    def _snapshot_times(self):
+        o = self.cfg.output
+        if o.snapshot_cycle < 0:
+            return []
+        f = self.cfg.board.frequency
+        return [(o.snapshot_cycle + ph) / f for ph in o.snapshot_phases]
+
+    def _snapshot(self, i):
+        st = self.state
+        m = self.model
+        f = st.f.numpy().astype(np.float64) - m.mass_np[:, None] * m.gravity[None, :] - st.f_ext.numpy()
+        self.rec["snap_x"][i] = st.x.numpy()
+        self.rec["snap_v"][i] = st.v.numpy()
+        self.rec["snap_f"][i] = f.astype(np.float32)
+        self.rec["snap_done"][i] = 1
+
+    def _checkpoint(self, sample):
+        extra = {"radius": self.model.radius_np, "material": self.model.material_np.astype(np.int32)}
+        extra.update({"rec_" + k: v for k, v in self.rec.items()})
+        checkpoint.save(self.ckpt, self.state, self.contacts, self.bonds, extra=extra,
+                        attrs={"scene_json": json.dumps(self.cfg.to_dict(), sort_keys=True, default=str),
+                               "removed_particles": self.removed, "prepared_file": self.prepared_file})
+
+    def dataset(self, n: int, complete: bool, wall: float = 0.0) -> xr.Dataset:
+        cfg = self.cfg
+        rec = self.rec
+        t = (np.arange(n) + 1) / self.fs
+        bd = cfg.board
+        direction = np.asarray(bd.direction, float) / np.linalg.norm(bd.direction)
+        disp = bd.amplitude * np.sin(2 * np.pi * bd.frequency * t)
+        dist = np.array([c[0] for c in self.channels])
+        kind = np.array([c[1] for c in self.channels])
+        ds = xr.Dataset(
+            {
+                "pressure": (("time", "distance"), rec["pressure"][:n],
+                             {"units": "Pa", "long_name": "pressure on a face normal to the drive direction (zeroed sensor, board face, or -sigma_xx of a probe)",
+                              "cell_methods": "time: mean (interval: sample period)"}),
+                "pressure_offset": (("distance",), rec["offset"],
+                                    {"units": "Pa", "long_name": "static sensor reading subtracted (zeroing before the test)"}),
+                "probe_stress": (("time", "distance", "component"), rec["stress"][:n],
+                                 {"units": "Pa", "long_name": "mean stress in the probe volume (Love-Weber, tension positive)"}),
+                "board_displacement": (("time",), disp, {"units": "m", "long_name": "board displacement along the drive direction"}),
+                "board_force": (("time",), rec["board_force"][:n] @ direction,
+                                {"units": "N", "long_name": "force of the soil on the board along the drive direction"}),
+                "board_force_vector": (("time", "axis"), rec["board_force"][:n],
+                                       {"units": "N", "long_name": "force of the soil on the board"}),
+                "bond_count": (("time",), rec["bond_count"][:n], {"units": "1", "long_name": "intact bonds"}),
+            },
+            coords={
+                "time": ("time", t, {"units": "s", "long_name": "time since the board started moving"}),
+                "distance": ("distance", dist, {"units": "m", "long_name": "vibration distance from the board face"}),
+                "kind": ("distance", kind, {"long_name": "channel kind: sensor, probe or board"}),
+                "component": ("component", list(COMPONENTS)),
+                "axis": ("axis", ["x", "y", "z"]),
+                "amplitude": ((), bd.amplitude, {"units": "m", "long_name": "board amplitude A"}),
+                "frequency": ((), bd.frequency, {"units": "Hz", "long_name": "board frequency f"}),
+                "soil_depth": ((), cfg.soil.depth, {"units": "m", "long_name": "soil depth H_s above the board centre"}),
+            },
+        )
+        snaps = self._snapshot_times()
+        if snaps:
+            done = rec["snap_done"].astype(bool)
+            ds["snapshot_time"] = ("snapshot", np.asarray(snaps), {"units": "s", "long_name": "snapshot time since the board started moving"})
+            ds["snapshot_phase"] = ("snapshot", np.asarray(cfg.output.snapshot_phases), {"units": "1", "long_name": "fraction of the excitation cycle"})
+            ds["snapshot_board_displacement"] = ("snapshot", bd.amplitude * np.sin(2 * np.pi * bd.frequency * np.asarray(snaps)), {"units": "m"})
+            for key, name, ln, u in (("snap_x", "particle_position", "particle centre", "m"),
+                                     ("snap_v", "particle_velocity", "particle velocity", "m/s"),
+                                     ("snap_f", "particle_contact_force", "sum of contact and bond forces on the particle", "N")):
+                arr = rec[key].copy()
+                arr[~done] = np.nan
+                ds[name] = (("snapshot", "particle", "axis"), arr, {"units": u, "long_name": ln})
+            ds["particle_radius"] = ("particle", self.model.radius_np, {"units": "m"})
+        bp = self.bond_params
+        ds.attrs.update({
+            "title": f"dem_warp run {run_name(cfg)}", "Conventions": "CF-1.10", "source": f"dem_warp {__version__}",
+            "scene": cfg.name, "amplitude": bd.amplitude, "frequency": bd.frequency, "soil_depth": cfg.soil.depth,
+            "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.time.dt,
+            "sample_rate": self.fs, "duration": cfg.time.duration, "particle_count": self.model.particle_count,
+            "removed_particles": self.removed, "device": str(self.device), "complete": int(complete),
+            "samples_written": n, "wall_seconds": wall, "prepared_file": self.prepared_file,
+            "bond_count_initial": self.bonds.count if self.bonds is not None else 0,
+            "bond_radius": bp.radius if bp else 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "scene_json": json.dumps(cfg.to_dict(), sort_keys=True, default=str),
+        })
+        return ds
+
+    def _write(self, n, complete, wall=0.0) -> Path:
+        checkpoint.write_netcdf_atomic(self.dataset(n, complete, wall), self.out)
+        return self.out
+
+
+def _main_thread():
+    import threading
+    return threading.current_thread() is threading.main_thread()
+
+
+def run_scene(scene, device=None, *, overrides=(), out=None, resume=False, progress=True, log=None) -> Path:
+    """Run one vibration test of ``scene`` (path or SceneConfig); returns the netCDF path."""
+    cfg = load_scene(scene, overrides) if not isinstance(scene, SceneConfig) else scene.with_overrides(overrides)
+    return Run(cfg, device, out=out, progress=progress, log=log).execute(resume=resume)

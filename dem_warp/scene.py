@@ -1,0 +1,453 @@
+"""Scenes as data: TOML files loaded into frozen dataclasses and validated.
+
+    cfg = load_scene("scenes/study.toml", overrides=["board.frequency=13 Hz"])
+
+Every quantity is SI inside; in the file a number is SI and a string may
+carry a unit ("4 mm", "11 Hz").  A bad value raises :class:`ConfigError`
+naming the key, the value and what is allowed.
+
+Coordinates: the bin's inner floor corner is the origin; x along the bin's
+length (the drive direction), y across, z up.  The board's pushing face is
+its +x face; vibration distances are measured along +x from that face (at
+rest) to the sensor's sensing face or a probe's centre.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import ConfigError, check_range
+from .materials import Interaction, Material
+from .units import parse
+
+
+def q(unit, default=dataclasses.MISSING, **kw):
+    """A quantity field with its SI unit."""
+    md = {"unit": unit, **kw}
+    if default is dataclasses.MISSING:
+        return field(metadata=md)
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda: tuple(default), metadata=md)
+    return field(default=default, metadata=md)
+
+
+@dataclass(frozen=True)
+class BinConfig:
+    size: tuple = q("m")
+    """Inner length x, width y, height z [m]."""
+    material: str = "plastic"
+    stl_dir: str = ""
+    """Folder (relative to the scene file) with floor.stl, wall_x_min.stl, ... ; empty: built in code."""
+
+
+@dataclass(frozen=True)
+class BondConfig:
+    normal_stiffness: float = q("N/m3")
+    shear_stiffness: float = q("N/m3")
+    critical_normal_stress: float = q("Pa")
+    critical_shear_stress: float = q("Pa")
+    radius: float = q("m")
+    """Bonded disk radius R_B [m]."""
+    contact_radius_factor: float = q("", 1.05)
+    """Pairs closer than factor x (R_i + R_j) at formation are bonded [-]."""
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class SoilConfig:
+    radius: float = q("m")
+    """Particle radius [m]."""
+    material: str = "soil"
+    radius_spread: float = q("", 0.0)
+    """Relative half-width of a uniform radius distribution [-] (0: single size)."""
+    depth: float = q("m", 0.3)
+    """H_s: depth of the board centre below the soil surface [m]."""
+    bonds: BondConfig | None = None
+
+
+@dataclass(frozen=True)
+class BoardConfig:
+    size: tuple = q("m", (0.005, 0.05, 0.04))
+    """Thickness along x, width y, height z [m]; the y-z face pushes the soil."""
+    material: str = "steel"
+    center_height: float = q("m", 0.1)
+    """H_b: height of the board centre above the bin floor [m]."""
+    position: float = q("m", 0.25)
+    """x of the board centre [m]."""
+    amplitude: float = q("m", 0.01)
+    frequency: float = q("Hz", 11.0)
+    direction: tuple = (1.0, 0.0, 0.0)
+    stl: str = ""
+    """Optional STL of the board (relative to the scene, in metres, centred at the origin)."""
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    enabled: bool = True
+    distance: float = q("m", 0.25)
+    """L_V: board face to sensing face [m]."""
+    diameter: float = q("m", 0.028)
+    thickness: float = q("m", 0.01)
+    material: str = "steel"
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    distances: tuple = q("m", ())
+    """Distances of virtual probes from the board face [m] (0 is the board face itself)."""
+    radius: float = q("m", 0.02)
+    """Radius of each spherical measurement volume [m]."""
+
+
+@dataclass(frozen=True)
+class TimeConfig:
+    dt: float = q("s")
+    duration: float = q("s", 1.0)
+    """Vibration time of a run [s]."""
+    sample_rate: float = q("Hz", 1000.0)
+    sensor_relax_time: float = q("s", 0.05)
+    """Relaxation after inserting the sensor, before the board moves [s]."""
+    checkpoint_interval: float = q("s", 0.1)
+    """Simulated time between checkpoints [s]."""
+
+
+@dataclass(frozen=True)
+class PrepareConfig:
+    settle_time: float = q("s", 2.0)
+    """Maximum settling time [s]."""
+    velocity_threshold: float = q("m/s", 0.005)
+    """Settling ends once the rms particle speed falls below this [m/s]."""
+    overfill: float = q("", 1.2)
+    """Initial column height / fill height [-]."""
+    relax_time: float = q("s", 0.1)
+    """Relaxation after striking off the surplus [s]."""
+    dt_factor: float = q("", 1.0)
+    """Settling step = dt_factor x time.dt (no bonds while settling) [-]."""
+    seed: int = 1
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    dir: str = "runs"
+    prepared_dir: str = "prepared"
+    snapshot_cycle: int = -1
+    """Cycle (counted from 0) whose stages are snapshotted; -1: none."""
+    snapshot_phases: tuple = q("", (0.0, 0.125, 0.25, 0.375))
+    """Fractions of that cycle at which snapshots are taken [-]."""
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    amplitude: tuple = q("m", (0.005, 0.0075, 0.01, 0.0125, 0.015))
+    frequency: tuple = q("Hz", (7.0, 9.0, 11.0, 13.0, 15.0))
+    depth: tuple = q("m", (0.2, 0.25, 0.3, 0.35, 0.4))
+    distances: tuple = q("m", tuple(0.05 * k for k in range(13)))
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    name: str
+    materials: dict
+    interactions: tuple
+    bin: BinConfig
+    soil: SoilConfig
+    board: BoardConfig
+    time: TimeConfig
+    sensor: SensorConfig = SensorConfig()
+    probes: ProbeConfig = ProbeConfig()
+    prepare: PrepareConfig = PrepareConfig()
+    output: OutputConfig = OutputConfig()
+    design: DesignConfig = DesignConfig()
+    description: str = ""
+    gravity: tuple = (0.0, 0.0, -9.81)
+    source: str = ""
+    """Path of the scene file (folder for relative paths)."""
+
+    # ---- derived geometry
+    @property
+    def fill_height(self) -> float:
+        """H_s + H_b [m]."""
+        return self.soil.depth + self.board.center_height
+
+    @property
+    def board_center(self):
+        return (self.board.position, 0.5 * self.bin.size[1], self.board.center_height)
+
+    @property
+    def board_face_x(self) -> float:
+        return self.board.position + 0.5 * self.board.size[0]
+
+    def sensor_center(self):
+        return (self.board_face_x + self.sensor.distance + 0.5 * self.sensor.thickness, 0.5 * self.bin.size[1],
+                self.board.center_height)
+
+    def probe_centers(self):
+        return [(self.board_face_x + d, 0.5 * self.bin.size[1], self.board.center_height) for d in self.probes.distances]
+
+    def base_dir(self) -> Path:
+        return Path(self.source).parent if self.source else Path(".")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["materials"] = {k: dataclasses.asdict(v) for k, v in self.materials.items()}
+        d["interactions"] = [[a, b, dataclasses.asdict(i)] for a, b, i in self.interactions]
+        return d
+
+    def preparation_key(self) -> str:
+        """Hash of everything the 0-moment state depends on (not the vibration)."""
+        d = self.to_dict()
+        keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity")}
+        keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
+        keep["dt"] = self.time.dt
+        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+    def with_overrides(self, overrides) -> "SceneConfig":
+        raw = self.to_dict()
+        raw.pop("source", None)
+        for o in overrides:
+            apply_override(raw, o)
+        return from_dict(raw, source=self.source)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _hints(cls):
+    return typing.get_type_hints(cls)
+
+
+def _build(cls, data, prefix):
+    if not isinstance(data, dict):
+        raise ConfigError(prefix, data, "a table")
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(names)
+    if unknown:
+        k = sorted(unknown)[0]
+        raise ConfigError(f"{prefix}.{k}", data[k], f"unknown key; known keys: {sorted(names)}")
+    kw = {}
+    hints = _hints(cls)
+    for name, f in names.items():
+        key = f"{prefix}.{name}"
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(key, None, "required")
+            continue
+        v = data[name]
+        unit = f.metadata.get("unit")
+        t = hints[name]
+        if unit is not None:
+            if isinstance(v, (list, tuple)):
+                kw[name] = tuple(parse(x, unit, f"{key}[{i}]") for i, x in enumerate(v))
+            else:
+                kw[name] = parse(v, unit, key)
+            if t is int:
+                kw[name] = int(kw[name])
+        elif dataclasses.is_dataclass(_strip_optional(t)):
+            kw[name] = None if v is None else _build(_strip_optional(t), v, key)
+        elif t is bool:
+            if not isinstance(v, bool):
+                raise ConfigError(key, v, "true or false")
+            kw[name] = v
+        elif t is int:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(key, v, "an integer")
+            kw[name] = v
+        elif t is str:
+            if not isinstance(v, str):
+                raise ConfigError(key, v, "a string")
+            kw[name] = v
+        elif t is tuple:
+            kw[name] = tuple(float(x) for x in v)
+        else:
+            kw[name] = v
+    return cls(**kw)
+
+
+def _strip_optional(t):
+    args = typing.get_args(t)
+    if args and type(None) in args:
+        return next(a for a in args if a is not type(None))
+    return t
+
+
+def from_dict(raw: dict, source: str = "") -> SceneConfig:
+    raw = dict(raw)
+    known = {f.name for f in dataclasses.fields(SceneConfig)} - {"source"}
+    for k in raw:
+        if k not in known:
+            raise ConfigError(k, raw[k], f"unknown section; known: {sorted(known)}")
+    mats = {}
+    for name, m in (raw.get("materials") or {}).items():
+        if not isinstance(m, dict):
+            raise ConfigError(f"materials.{name}", m, "a table with density, shear_modulus, poisson_ratio")
+        extra = set(m) - {"name", "density", "shear_modulus", "poisson_ratio"}
+        if extra:
+            raise ConfigError(f"materials.{name}.{sorted(extra)[0]}", m[sorted(extra)[0]], "unknown key; known: density, shear_modulus, poisson_ratio")
+        try:
+            mats[name] = Material(name, parse(m["density"], "kg/m3", f"materials.{name}.density"),
+                                  parse(m["shear_modulus"], "Pa", f"materials.{name}.shear_modulus"),
+                                  parse(m["poisson_ratio"], "", f"materials.{name}.poisson_ratio"))
+        except KeyError as e:
+            raise ConfigError(f"materials.{name}.{e.args[0]}", None, "required") from None
+    if not mats:
+        raise ConfigError("materials", None, "at least one material table")
+    inter = []
+    for i, it in enumerate(raw.get("interactions") or []):
+        key = f"interactions[{i}]"
+        if isinstance(it, (list, tuple)):  # round trip of to_dict
+            a, b, vals = it
+        else:
+            it = dict(it)
+            a, b = it.pop("a", None), it.pop("b", None)
+            if "pair" in it:
+                a, b = it.pop("pair")
+            vals = it
+        for side in (a, b):
+            if side not in mats:
+                raise ConfigError(f"{key}.pair", [a, b], f"materials must be defined; known: {sorted(mats)}")
+        ia = Interaction(float(vals["restitution"]), float(vals["static_friction"]), float(vals["rolling_friction"]))
+        ia.validate(f"{key}({a}-{b})")
+        inter.append((a, b, ia))
+    kw = {}
+    for sec, cls in (("bin", BinConfig), ("soil", SoilConfig), ("board", BoardConfig), ("time", TimeConfig),
+                     ("sensor", SensorConfig), ("probes", ProbeConfig), ("prepare", PrepareConfig),
+                     ("output", OutputConfig), ("design", DesignConfig)):
+        if sec in raw:
+            kw[sec] = _build(cls, raw[sec], sec)
+        elif sec in ("bin", "soil", "board", "time"):
+            raise ConfigError(sec, None, "required section")
+    cfg = SceneConfig(name=str(raw.get("name", "scene")), materials=mats, interactions=tuple(inter),
+                      description=str(raw.get("description", "")),
+                      gravity=tuple(float(g) for g in raw.get("gravity", (0.0, 0.0, -9.81))), source=str(source), **kw)
+    validate(cfg)
+    return cfg
+
+
+def load_scene(path, overrides=()) -> SceneConfig:
+    """Read a scene TOML file, apply ``key=value`` overrides, validate."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError("scene", str(path), "an existing TOML file")
+    with open(path, "rb") as fh:
+        try:
+            raw = tomllib.load(fh)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError("scene", str(path), f"valid TOML ({e})") from None
+    if "scene" in raw:  # [scene] name/description table
+        meta = raw.pop("scene")
+        raw.setdefault("name", meta.get("name", path.stem))
+        raw.setdefault("description", meta.get("description", ""))
+    raw.setdefault("name", path.stem)
+    for o in overrides:
+        apply_override(raw, o)
+    return from_dict(raw, source=str(path))
+
+
+def apply_override(raw: dict, text: str):
+    """Apply ``section.key=value`` to a raw scene dict (value parsed as TOML, else a string)."""
+    if "=" not in text:
+        raise ConfigError("--set", text, "key=value, e.g. board.frequency=13 or soil.depth='250 mm'")
+    key, value = text.split("=", 1)
+    key = key.strip()
+    try:
+        val = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        val = value.strip()
+    parts = key.split(".")
+    d = raw
+    for p in parts[:-1]:
+        nxt = d.get(p)
+        if nxt is None:
+            nxt = d[p] = {}
+        elif not isinstance(nxt, dict):
+            raise ConfigError(key, value, f"'{p}' is a value, not a section")
+        d = nxt
+    d[parts[-1]] = val
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def validate(c: SceneConfig):
+    """Check every value and the geometry; raises ConfigError naming the key."""
+    for i, s in enumerate(c.bin.size):
+        check_range(f"bin.size[{i}]", s, 0.0, lo_open=True)
+    if len(c.bin.size) != 3:
+        raise ConfigError("bin.size", c.bin.size, "three lengths [x, y, z]")
+    names = set(c.materials)
+    for key, m in (("bin.material", c.bin.material), ("soil.material", c.soil.material),
+                   ("board.material", c.board.material), ("sensor.material", c.sensor.material)):
+        if m not in names:
+            raise ConfigError(key, m, f"unknown material; known: {sorted(names)}")
+    pairs = {(a, b) for a, b, _ in c.interactions} | {(b, a) for a, b, _ in c.interactions}
+    for other, key in ((c.soil.material, "soil"), (c.bin.material, "bin"), (c.board.material, "board"),
+                       (c.sensor.material, "sensor")):
+        if (c.soil.material, other) not in pairs:
+            raise ConfigError("interactions", f"{c.soil.material}-{other}", f"an interaction for the {key} material is required")
+    s = c.soil
+    check_range("soil.radius", s.radius, 0.0, 0.5 * min(c.bin.size), lo_open=True)
+    check_range("soil.radius_spread", s.radius_spread, 0.0, 0.5, hi_open=True)
+    check_range("soil.depth", s.depth, 0.0, lo_open=True)
+    if s.bonds is not None and s.bonds.enabled:
+        b = s.bonds
+        for k in ("normal_stiffness", "shear_stiffness", "critical_normal_stress", "critical_shear_stress", "radius"):
+            check_range(f"soil.bonds.{k}", getattr(b, k), 0.0, lo_open=True)
+        check_range("soil.bonds.contact_radius_factor", b.contact_radius_factor, 1.0, 1.2)
+    bd = c.board
+    for i, v in enumerate(bd.size):
+        check_range(f"board.size[{i}]", v, 0.0, lo_open=True)
+    check_range("board.amplitude", bd.amplitude, 0.0)
+    check_range("board.frequency", bd.frequency, 0.0, 1000.0, lo_open=True)
+    check_range("board.center_height", bd.center_height, 0.5 * bd.size[2], c.bin.size[2] - 0.5 * bd.size[2])
+    lo_x = 0.5 * bd.size[0] + bd.amplitude + 2 * s.radius
+    check_range("board.position", bd.position, lo_x, c.bin.size[0] - lo_x)
+    if c.fill_height > c.bin.size[2]:
+        raise ConfigError("soil.depth", s.depth, f"fill height depth + board.center_height = {c.fill_height:.4g} m exceeds the bin height {c.bin.size[2]:.4g} m")
+    if bd.center_height + 0.5 * bd.size[2] >= c.fill_height:
+        raise ConfigError("soil.depth", s.depth, f"must exceed half the board height ({0.5 * bd.size[2]:.4g} m): the board must be buried")
+    if 0.5 * bd.size[1] > 0.5 * c.bin.size[1] - 2 * s.radius:
+        raise ConfigError("board.size[1]", bd.size[1], "narrower than the bin by more than two particle diameters")
+    t = c.time
+    check_range("time.dt", t.dt, 0.0, lo_open=True)
+    check_range("time.duration", t.duration, 0.0, lo_open=True)
+    check_range("time.sample_rate", t.sample_rate, 0.0, 0.5 / t.dt, lo_open=True)
+    check_range("time.sensor_relax_time", t.sensor_relax_time, 0.0)
+    check_range("time.checkpoint_interval", t.checkpoint_interval, 0.0, lo_open=True)
+    se = c.sensor
+    if se.enabled:
+        check_range("sensor.diameter", se.diameter, 0.0, lo_open=True)
+        check_range("sensor.thickness", se.thickness, 0.0, lo_open=True)
+        # the board at full travel must stay clear of the sensing face by a particle diameter
+        check_range("sensor.distance", se.distance, bd.amplitude + 2 * s.radius, lo_open=True)
+        far = c.board_face_x + se.distance + se.thickness
+        if far > c.bin.size[0] - 2 * s.radius:
+            raise ConfigError("sensor.distance", se.distance,
+                              f"the sensor's back face (x = {far:.4g} m) must lie inside the bin (length {c.bin.size[0]:.4g} m) with two particle diameters to spare")
+        if 0.5 * se.diameter > c.board.center_height or c.board.center_height + 0.5 * se.diameter > c.fill_height:
+            raise ConfigError("sensor.diameter", se.diameter, "the sensor must be buried in the soil")
+    pr = c.probes
+    if pr.distances:
+        check_range("probes.radius", pr.radius, s.radius, lo_open=True)
+        ds = sorted(pr.distances)
+        for i, d in enumerate(pr.distances):
+            check_range(f"probes.distances[{i}]", d, 0.0, c.bin.size[0] - c.board_face_x - pr.radius)
+            if 0 < d < bd.amplitude + pr.radius:
+                raise ConfigError(f"probes.distances[{i}]", d,
+                                  f"0 (the board face) or >= amplitude + probe radius = {bd.amplitude + pr.radius:.4g} m (clear of the board's travel)")
+        for a, b in zip(ds, ds[1:]):
+            if a > 0 and b - a < 2 * pr.radius:
+                raise ConfigError("probes.distances", list(pr.distances), f"probe volumes may not overlap: spacing >= 2 x radius = {2 * pr.radius:.4g} m")
+    pp = c.prepare
+    check_range("prepare.settle_time", pp.settle_time, 0.0, lo_open=True)
+    check_range("prepare.overfill", pp.overfill, 1.0, 3.0)
+    check_range("prepare.dt_factor", pp.dt_factor, 0.1, 5.0)
+    check_range("prepare.velocity_threshold", pp.velocity_threshold, 0.0, lo_open=True)
+    if c.output.snapshot_cycle >= 0:
+        ncyc = t.duration * bd.frequency
+        if c.output.snapshot_cycle + 1 > ncyc:
+            raise ConfigError("output.snapshot_cycle", c.output.snapshot_cycle, f"< {int(ncyc)} cycles in the run")
