@@ -34,8 +34,8 @@ from .solver import Bonds, Solver, bond_params
 
 
 def prepared_path(cfg: SceneConfig) -> Path:
-    d = cfg.base_dir() / cfg.output.prepared_dir if not Path(cfg.output.prepared_dir).is_absolute() else Path(cfg.output.prepared_dir)
-    return d / f"{cfg.name}-depth{round(cfg.soil.depth * 1000):d}mm-{cfg.preparation_key()}.nc"
+    """Where the 0-moment state of ``cfg``'s depth lives (output.prepared_dir, relative to the working directory)."""
+    return Path(cfg.output.prepared_dir) / f"{cfg.name}-depth{round(cfg.soil.depth * 1000):d}mm-{cfg.preparation_key()}.nc"
 
 
 def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:

@@ -61,10 +61,8 @@ def run_name(cfg: SceneConfig) -> str:
 
 
 def default_output(cfg: SceneConfig) -> Path:
-    d = Path(cfg.output.dir)
-    if not d.is_absolute():
-        d = cfg.base_dir() / d if cfg.source and not Path(cfg.output.dir).exists() and False else d
-    return d / f"{run_name(cfg)}.nc"
+    """output.dir (relative to the working directory) / run_name.nc"""
+    return Path(cfg.output.dir) / f"{run_name(cfg)}.nc"
 
 
 class _Stop(Exception):

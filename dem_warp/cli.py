@@ -1,0 +1,115 @@
+"""``dem-warp``: command line for scenes, runs, sweeps and analysis.
+
+    dem-warp geometry SCENE              write the scene's STL files
+    dem-warp prepare  SCENE [--set k=v]  build the 0-moment state of the soil depth
+    dem-warp run      SCENE [--set k=v] [--device cuda:0] [--resume] [--out FILE]
+    dem-warp sweep    SCENE [--factors amplitude frequency depth] [--distances] [--resume]
+    dem-warp analyze  RUNS... --out DIR
+    dem-warp vtk      RUN.nc --out DIR   particle snapshots for ParaView
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import ConfigError
+
+
+def _scene_args(p):
+    p.add_argument("scene", help="scene TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value, e.g. --set board.frequency=13 --set soil.depth='250 mm'")
+    p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _device(name):
+    import warp as wp
+    wp.init()
+    if name:
+        return name
+    return "cuda:0" if wp.is_cuda_available() else "cpu"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="dem-warp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("geometry", help="write the scene's STL files")
+    p.add_argument("scene")
+    p.add_argument("--out", default=None, help="folder (default: the scene's bin.stl_dir)")
+    p = sub.add_parser("prepare", help="build the 0-moment state")
+    _scene_args(p)
+    p.add_argument("--out", default=None)
+    p = sub.add_parser("run", help="one vibration run")
+    _scene_args(p)
+    p.add_argument("--out", default=None, help="output netCDF file")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p = sub.add_parser("sweep", help="the single-factor design, resumable")
+    _scene_args(p)
+    p.add_argument("--factors", nargs="+", default=["amplitude", "frequency", "depth"])
+    p.add_argument("--distances", action="store_true",
+                   help="one physical-sensor run per design distance (default: probes give all distances in one run)")
+    p.add_argument("--resume", action="store_true", help="skip complete runs and resume stopped ones")
+    p.add_argument("--dry-run", action="store_true", help="list the runs only")
+    p = sub.add_parser("analyze", help="tables and figures from run files")
+    p.add_argument("runs", nargs="+", help="netCDF run files or folders")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--cutoff", type=float, default=5e3, help="cut-off pressure for the transmission distance [Pa]")
+    p.add_argument("--terms", type=int, default=2, help="exponential terms of the attenuation fit (1-3)")
+    p = sub.add_parser("vtk", help="particle snapshots of a run as VTK files")
+    p.add_argument("run")
+    p.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    try:
+        return _dispatch(a)
+    except ConfigError as e:
+        print(f"dem-warp: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def _dispatch(a):
+    from .scene import load_scene
+    if a.cmd == "geometry":
+        from .scenebuild import write_geometry
+        cfg = load_scene(a.scene)
+        folder = write_geometry(cfg, a.out)
+        print(f"wrote STL files to {folder}")
+        return 0
+    if a.cmd == "prepare":
+        from .factory import prepare
+        cfg = load_scene(a.scene, a.overrides)
+        prepare(cfg, _device(a.device), out=a.out, progress=not a.no_progress)
+        return 0
+    if a.cmd == "run":
+        from .runner import Run
+        cfg = load_scene(a.scene, a.overrides)
+        Run(cfg, _device(a.device), out=a.out, progress=not a.no_progress).execute(resume=a.resume)
+        return 0
+    if a.cmd == "sweep":
+        from .sweep import run_sweep
+        cfg = load_scene(a.scene, a.overrides)
+        run_sweep(cfg, _device(a.device) if not a.dry_run else "cpu", factors=a.factors, distances=a.distances,
+                  resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress)
+        return 0
+    if a.cmd == "analyze":
+        from .analysis.report import analyze_runs
+        files = []
+        for r in a.runs:
+            p = Path(r)
+            files += sorted(p.glob("*.nc")) if p.is_dir() else [p]
+        files = [f for f in files if not f.name.endswith(".ckpt.nc")]
+        analyze_runs(files, a.out, cutoff=a.cutoff, terms=a.terms)
+        return 0
+    if a.cmd == "vtk":
+        from .vtk import export_snapshots
+        for p in export_snapshots(a.run, a.out):
+            print(p)
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""The single-factor design as one resumable sweep (sequential, one device).
+
+Each factor varies over its levels while the others stay at level 0 (the
+scene's own values).  With probes (default) one run per condition records
+every distance; with ``distances=True`` a physical sensor is buried at each
+design distance, one run each.  Complete output files are skipped, stopped
+ones resumed, so the sweep can be stopped and started at will.  Each run is
+an independent task (scene + overrides -> one file): the shape a
+dask.distributed scheduler with one worker per GPU needs.
+"""
+from __future__ import annotations
+
+import sys
+
+import xarray as xr
+
+from .runner import Run, default_output, run_name
+from .scene import SceneConfig
+
+FACTORS = {"amplitude": "board.amplitude", "frequency": "board.frequency", "depth": "soil.depth"}
+
+
+def design_runs(cfg: SceneConfig, factors=("amplitude", "frequency", "depth"), distances=False):
+    """List of override lists, one per run, without duplicates."""
+    seen, runs = set(), []
+    base = {"amplitude": cfg.board.amplitude, "frequency": cfg.board.frequency, "depth": cfg.soil.depth}
+    for f in factors:
+        if f not in FACTORS:
+            raise ValueError(f"unknown factor {f!r}; known: {sorted(FACTORS)}")
+        for level in getattr(cfg.design, f):
+            cond = dict(base, **{f: level})
+            dists = [d for d in cfg.design.distances if d > cfg.board.amplitude + 2 * cfg.soil.radius] if distances else [None]
+            for d in dists:
+                key = (round(cond["amplitude"], 9), round(cond["frequency"], 9), round(cond["depth"], 9), d)
+                if key in seen:
+                    continue
+                seen.add(key)
+                ov = [f"board.amplitude={cond['amplitude']}", f"board.frequency={cond['frequency']}",
+                      f"soil.depth={cond['depth']}"]
+                ov += [f"sensor.distance={d}", "sensor.enabled=true"] if d is not None else ["sensor.enabled=false"]
+                runs.append(ov)
+    return runs
+
+
+def _complete(path) -> bool:
+    try:
+        with xr.open_dataset(path) as ds:
+            return int(ds.attrs.get("complete", 0)) == 1
+    except (OSError, ValueError):
+        return False
+
+
+def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "depth"), distances=False, resume=True,
+              dry_run=False, progress=True, log=None):
+    log = log or (lambda m: print(m, file=sys.stderr))
+    runs = design_runs(cfg, factors, distances)
+    outs = []
+    for i, ov in enumerate(runs):
+        c = cfg.with_overrides(ov)
+        out = default_output(c)
+        outs.append(out)
+        if dry_run:
+            print(f"{i + 1:3d}/{len(runs)} {run_name(c)} -> {out}")
+            continue
+        if out.exists() and _complete(out):
+            log(f"sweep: {i + 1}/{len(runs)} {run_name(c)} complete, skipped")
+            continue
+        log(f"sweep: {i + 1}/{len(runs)} {run_name(c)}")
+        Run(c, device, out=out, progress=progress, log=log).execute(resume=resume)
+    return outs

@@ -1,0 +1,47 @@
+"""Particle snapshots of a run as legacy-VTK polydata files (open in ParaView)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+
+def write_vtk_points(path, x, fields: dict):
+    """ASCII legacy VTK: points with per-point scalar/vector fields."""
+    x = np.asarray(x, dtype=np.float64)
+    n = len(x)
+    with open(path, "w") as fh:
+        fh.write("# vtk DataFile Version 3.0\ndem_warp particles\nASCII\nDATASET POLYDATA\n")
+        fh.write(f"POINTS {n} double\n")
+        np.savetxt(fh, x, fmt="%.9g")
+        fh.write(f"VERTICES {n} {2 * n}\n")
+        np.savetxt(fh, np.stack([np.ones(n, int), np.arange(n)], 1), fmt="%d")
+        fh.write(f"POINT_DATA {n}\n")
+        for name, v in fields.items():
+            v = np.asarray(v, dtype=np.float64)
+            if v.ndim == 1:
+                fh.write(f"SCALARS {name} double 1\nLOOKUP_TABLE default\n")
+                np.savetxt(fh, v, fmt="%.9g")
+            else:
+                fh.write(f"VECTORS {name} double\n")
+                np.savetxt(fh, v, fmt="%.9g")
+
+
+def export_snapshots(run_file, out_dir):
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with xr.open_dataset(run_file) as ds:
+        if "particle_position" not in ds:
+            raise ValueError(f"{run_file} holds no particle snapshots (set output.snapshot_cycle in the scene)")
+        for s in range(ds.sizes["snapshot"]):
+            x = ds.particle_position.isel(snapshot=s).values
+            if not np.isfinite(x).all():
+                continue
+            f = ds.particle_contact_force.isel(snapshot=s).values
+            p = out / f"{Path(run_file).stem}_snap{s:02d}.vtk"
+            write_vtk_points(p, x, {"radius": ds.particle_radius.values, "velocity": ds.particle_velocity.isel(snapshot=s).values,
+                                    "contact_force": f, "contact_force_magnitude": np.linalg.norm(f, axis=1)})
+            paths.append(p)
+    return paths
