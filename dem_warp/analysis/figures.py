@@ -1,0 +1,90 @@
+"""Figures (matplotlib, headless-safe): time series, attenuation, spectra, sections."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+        try:
+            matplotlib.use("Agg")
+        except Exception:  # pragma: no cover
+            pass
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def plot_pressure(ds, distances=None, ax=None, kpa=True):
+    """Pressure time series of one run at the chosen distances [m]."""
+    plt = _plt()
+    ax = ax or plt.subplots(figsize=(8, 3.5))[1]
+    p = ds["pressure"]
+    ds_ = p.distance.values if distances is None else distances
+    for d in ds_:
+        s = p.sel(distance=d, method="nearest")
+        kind = str(s["kind"].values) if "kind" in s.coords else ""
+        ax.plot(p.time, s / (1e3 if kpa else 1), lw=0.9, label=f"{float(s.distance) * 1000:.0f} mm {kind}")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("pressure [kPa]" if kpa else "pressure [Pa]")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_attenuation(distance, peak, fit=None, cutoff=5e3, ax=None, label=None):
+    """Peak pressure versus distance with the fitted curve and the cut-off line."""
+    plt = _plt()
+    ax = ax or plt.subplots(figsize=(5, 3.5))[1]
+    d = np.asarray(distance, float)
+    y = np.asarray(peak, float)
+    line = ax.plot(d * 1000, y / 1e3, "o", ms=4, label=label)[0]
+    if fit is not None:
+        xx = np.linspace(0, d.max() * 1.05, 200)
+        ax.plot(xx * 1000, fit.curve(xx) / 1e3, "-", color=line.get_color(), lw=1)
+    ax.axhline(cutoff / 1e3, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("vibration distance [mm]")
+    ax.set_ylabel("peak pressure [kPa]")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_spectrum(spectrum, peaks=None, ax=None, fmax=100.0):
+    plt = _plt()
+    ax = ax or plt.subplots(figsize=(5, 3.5))[1]
+    f = spectrum["frequency"].values
+    m = f <= fmax
+    ax.plot(f[m], spectrum.values[m] / 1e3, lw=1)
+    if peaks is not None and len(peaks):
+        pk = peaks[peaks.frequency <= fmax]
+        ax.plot(pk.frequency, pk.amplitude / 1e3, "v", color="r", ms=5)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("amplitude [kPa]")
+    ax.grid(alpha=0.3)
+    return ax
+
+
+def plot_section(snapshot, plane="vertical", lines=None, ax=None, half_thickness=None, scale=None):
+    """Particle contact-force vectors in a section through the board axis, with the diffusion lines."""
+    plt = _plt()
+    ax = ax or plt.subplots(figsize=(7, 4))[1]
+    x = np.asarray(snapshot["particle_position"], float)
+    f = np.asarray(snapshot["particle_contact_force"], float)
+    origin = lines["origin"] if lines else (float(np.median(x[:, 0])), float(np.median(x[:, 1])), float(np.median(x[:, 2])))
+    lat, cut = (2, 1) if plane == "vertical" else (1, 2)
+    r = float(np.median(np.asarray(snapshot["particle_radius"]))) if "particle_radius" in snapshot else 0.004
+    ht = half_thickness or 1.5 * r
+    sel = np.abs(x[:, cut] - origin[cut]) <= ht
+    mag = np.linalg.norm(f[sel], axis=1)
+    sc = ax.scatter(x[sel, 0] * 1000, x[sel, lat] * 1000, c=mag, s=6, cmap="viridis")
+    ax.quiver(x[sel, 0] * 1000, x[sel, lat] * 1000, f[sel, 0], f[sel, lat], mag, cmap="viridis", scale=scale, width=0.002)
+    plt.colorbar(sc, ax=ax, label="contact force [N]")
+    if lines:
+        xx = np.linspace(0, x[sel, 0].max() - origin[0], 50)
+        for key in ("upper", "lower"):
+            s, i = lines[key]
+            ax.plot((origin[0] + xx) * 1000, (origin[lat] + i + s * xx) * 1000, "r-", lw=1.2)
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel(("z" if plane == "vertical" else "y") + " [mm]")
+    ax.set_aspect("equal")
+    return ax

@@ -1,0 +1,111 @@
+"""``dem-warp analyze``: tables (CSV) and figures (PNG) from many run files."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from . import figures
+from .core import (amplitude_spectrum, dominant_frequency, fit_attenuation, open_runs, open_snapshot, peak_pressure,
+                   spectral_peaks)
+from .diffusion import diffusion_angle
+
+
+def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_distance=0.25, log=print):
+    """Peak table, attenuation fits and transmission distances, dominant
+    frequencies, diffusion angles and figures for the given run files."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [Path(f) for f in files]
+    runs = open_runs(files)
+    peaks = peak_pressure(runs.pressure, runs.frequency, cycles=cycles).compute()
+    peaks = peaks.assign_coords(amplitude=runs.amplitude, frequency=runs.frequency, soil_depth=runs.soil_depth)
+    tab = peaks.to_dataframe(name="peak_pressure_Pa").reset_index()
+    tab = tab.dropna(subset=["peak_pressure_Pa"])
+    tab.to_csv(out / "peak_pressure.csv", index=False)
+    log(f"analyze: {len(files)} runs, {len(tab)} peak values -> {out / 'peak_pressure.csv'}")
+    # attenuation per run (probe runs carry all distances); physical-sensor sweeps: group by condition
+    fits = []
+    groups = tab.groupby(["amplitude", "frequency", "soil_depth"])
+    plt = figures._plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (a, f, h), g in groups:
+        g = g.groupby("distance", as_index=False)["peak_pressure_Pa"].mean()
+        row = dict(amplitude_m=a, frequency_Hz=f, soil_depth_m=h, points=len(g))
+        if len(g) >= 2 * terms + 1:
+            fit = fit_attenuation(g.distance.values, g.peak_pressure_Pa.values, terms=terms)
+            td = fit.transmission(cutoff)
+            row.update(r2=fit.r2, transmission_distance_m=td.value, reached=td.reached, note=td.reason,
+                       **{f"{'ab'[k % 2]}{k // 2 + 1}": v for k, v in enumerate(fit.coefficients)})
+            figures.plot_attenuation(g.distance.values, g.peak_pressure_Pa.values, fit, cutoff, ax=ax,
+                                     label=f"A={a * 1000:g} mm f={f:g} Hz H={h * 1000:g} mm")
+        fits.append(row)
+    fits = pd.DataFrame(fits)
+    fits.to_csv(out / "attenuation.csv", index=False)
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(out / "attenuation.png", dpi=130)
+    plt.close(fig)
+    # spectra at the distance nearest to spectrum_distance
+    rows = []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in runs.run.values:
+        p = runs.pressure.sel(run=r)
+        avail = p.distance.values[np.isfinite(p.isel(time=0).values)]
+        if len(avail) == 0:
+            continue
+        d = avail[np.argmin(np.abs(avail - spectrum_distance))]
+        sp = amplitude_spectrum(p.sel(distance=d).load())
+        fr, am = dominant_frequency(sp)
+        exc = float(runs.frequency.sel(run=r))
+        rows.append(dict(run=r, distance_m=d, excitation_Hz=exc, dominant_Hz=fr, dominant_amplitude_Pa=am,
+                         ratio=fr / exc if exc else np.nan, peaks=len(spectral_peaks(sp))))
+        figures.plot_spectrum(sp, spectral_peaks(sp), ax=ax)
+    pd.DataFrame(rows).to_csv(out / "spectra.csv", index=False)
+    fig.tight_layout()
+    fig.savefig(out / "spectra.png", dpi=130)
+    plt.close(fig)
+    # pressure time series of the first run, and diffusion angles from snapshots
+    with xr.open_dataset(files[0]) as ds0:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        figures.plot_pressure(ds0, ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / "pressure_timeseries.png", dpi=130)
+        plt.close(fig)
+    angles = []
+    for f in files:
+        with xr.open_dataset(f) as ds:
+            if "particle_position" not in ds:
+                continue
+            n_snap = ds.sizes["snapshot"]
+            done = np.isfinite(ds.particle_position.isel(particle=0, axis=0).values)
+        # peak loading: the snapshot with the largest board displacement toward the soil
+        cand = [i for i in range(n_snap) if done[i]]
+        if not cand:
+            continue
+        snaps = [open_snapshot(f, i) for i in cand]
+        k = int(np.argmax([float(s.snapshot_board_displacement) for s in snaps]))
+        snap = snaps[k]
+        row = {"run": f.stem, "snapshot_phase": float(snap.snapshot_phase)}
+        for plane in ("vertical", "horizontal"):
+            try:
+                ang, lines = diffusion_angle(snap, plane, return_lines=True)
+                row[f"{plane}_angle_deg"] = ang
+                fig, ax = plt.subplots(figsize=(7, 4))
+                figures.plot_section(snap, plane, lines, ax=ax)
+                ax.set_title(f"{f.stem}: {plane} section, diffusion angle {ang:.1f} deg", fontsize=8)
+                fig.tight_layout()
+                fig.savefig(out / f"section_{plane}_{f.stem}.png", dpi=130)
+                plt.close(fig)
+            except ValueError as e:
+                row[f"{plane}_angle_deg"] = np.nan
+                row[f"{plane}_note"] = str(e)
+        angles.append(row)
+    pd.DataFrame(angles).to_csv(out / "diffusion_angles.csv", index=False)
+    (out / "summary.json").write_text(json.dumps({"runs": [str(f) for f in files], "cutoff_Pa": cutoff, "terms": terms,
+                                                  "cycles": cycles}, indent=2))
+    log(f"analyze: wrote tables and figures to {out}")
+    return out
