@@ -315,6 +315,7 @@ def force_kernel(
     f_out: wp.array(dtype=wp.vec3),
     t_out: wp.array(dtype=wp.vec3),
     roll_out: wp.array(dtype=float),
+    load_out: wp.array(dtype=float),
     n_items: int,
     chunk: int,
 ):
@@ -333,6 +334,7 @@ def force_kernel(
         if probes.count > 0:
             probe = probes.particle_probe[i]
         sig = wp.mat33(0.0)
+        load = float(0.0)
 
         # ---------------- particle-particle (full list, gather)
         cap = nbr.capacity
@@ -364,6 +366,7 @@ def force_kernel(
                 nbr.shear[slot] = xi_t
                 fc = -fn * n + ft
                 f += fc
+                load += wp.length(fc)
                 tq += wp.cross(li * n, ft)
                 roll += rolling_torque_magnitude(pp.mu_r, fp, li)
                 if probe >= 0:
@@ -397,6 +400,7 @@ def force_kernel(
                         wall_shear[hslot] = xi_t
                         fc = -fn * n + ft
                         f += fc
+                        load += wp.length(fc)
                         tq += wp.cross(dist * n, ft)
                         roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
                         if probe >= 0:
@@ -420,6 +424,7 @@ def force_kernel(
                 b = code / 2
                 if bonds.active[b] != 0:
                     fb = bonds.force_i[b]
+                    load += wp.length(fb)
                     if code % 2 == 0:
                         f += fb
                         tq += bonds.torque_i[b]
@@ -438,6 +443,7 @@ def force_kernel(
         f_out[i] = f
         t_out[i] = tq
         roll_out[i] = roll
+        load_out[i] = load
 
 
 # --------------------------------------------------------------------------- integration

@@ -290,6 +290,8 @@ class State:
         """Contact and bond torque of the last step (rolling friction excluded) [N m], shape [N]."""
         self.rolling = wp.zeros(n, dtype=float, device=d)
         """Summed rolling-friction torque magnitude of the last step [N m], shape [N]."""
+        self.load = wp.zeros(n, dtype=float, device=d)
+        """Sum of the magnitudes of the particle's contact and bond forces, last step [N], shape [N]."""
         self.f_ext = wp.zeros(n, dtype=wp.vec3, device=d)
         """External force applied every step (user load) [N], shape [N]."""
         self.time = wp.zeros(1, dtype=wp.float64, device=d)

@@ -251,6 +251,7 @@ class Run:
             rec["snap_x"] = np.full((len(snaps), self.model.particle_count, 3), np.nan, np.float32)
             rec["snap_v"] = np.full_like(rec["snap_x"], np.nan)
             rec["snap_f"] = np.full_like(rec["snap_x"], np.nan)
+            rec["snap_load"] = np.full(rec["snap_x"].shape[:2], np.nan, np.float32)
             rec["snap_done"] = np.zeros(len(snaps), np.int64)
         self.rec = rec
         snaps = self._snapshot_times()
@@ -355,6 +356,7 @@ class Run:
         self.rec["snap_x"][i] = st.x.numpy()
         self.rec["snap_v"][i] = st.v.numpy()
         self.rec["snap_f"][i] = f.astype(np.float32)
+        self.rec["snap_load"][i] = st.load.numpy()
         self.rec["snap_done"][i] = 1
 
     def _checkpoint(self, sample):
@@ -403,16 +405,25 @@ class Run:
         snaps = self._snapshot_times()
         if snaps:
             done = rec["snap_done"].astype(bool)
+            keep = slice(None)
+            if cfg.output.snapshot_sections:
+                x0 = rec["snap_x"][np.argmax(done)] if done.any() else self.state.x.numpy()
+                r3 = 3.0 * self.model.radius_max
+                keep = np.nonzero((np.abs(x0[:, 1] - 0.5 * cfg.bin.size[1]) <= r3)
+                                  | (np.abs(x0[:, 2] - bd.center_height) <= r3))[0]
             ds["snapshot_time"] = ("snapshot", np.asarray(snaps), {"units": "s", "long_name": "snapshot time since the board started moving"})
             ds["snapshot_phase"] = ("snapshot", np.asarray(cfg.output.snapshot_phases), {"units": "1", "long_name": "fraction of the excitation cycle"})
             ds["snapshot_board_displacement"] = ("snapshot", bd.amplitude * np.sin(2 * np.pi * bd.frequency * np.asarray(snaps)), {"units": "m"})
             for key, name, ln, u in (("snap_x", "particle_position", "particle centre", "m"),
                                      ("snap_v", "particle_velocity", "particle velocity", "m/s"),
-                                     ("snap_f", "particle_contact_force", "sum of contact and bond forces on the particle", "N")):
-                arr = rec[key].copy()
+                                     ("snap_f", "particle_net_force", "net contact and bond force on the particle", "N"),
+                                     ("snap_load", "particle_contact_force", "sum of the magnitudes of the particle's contact and bond forces", "N")):
+                arr = rec[key][:, keep].copy()
                 arr[~done] = np.nan
-                ds[name] = (("snapshot", "particle", "axis"), arr, {"units": u, "long_name": ln})
-            ds["particle_radius"] = ("particle", self.model.radius_np, {"units": "m"})
+                dims = ("snapshot", "particle", "axis")[: arr.ndim]
+                ds[name] = (dims, arr, {"units": u, "long_name": ln})
+            ds["particle_radius"] = ("particle", self.model.radius_np[keep], {"units": "m"})
+            ds["particle_index"] = ("particle", np.arange(self.model.particle_count)[keep], {"long_name": "particle id in the run"})
         bp = self.bond_params
         ds.attrs.update({
             "title": f"dem_warp run {run_name(cfg)}", "Conventions": "CF-1.10", "source": f"dem_warp {__version__}",

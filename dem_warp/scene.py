@@ -139,6 +139,9 @@ class OutputConfig:
     """Cycle (counted from 0) whose stages are snapshotted; -1: none."""
     snapshot_phases: tuple = q("", (0.0, 0.125, 0.25, 0.375))
     """Fractions of that cycle at which snapshots are taken [-]."""
+    snapshot_sections: bool = False
+    """Keep in snapshots only the particles within 3 radii of the vertical or
+    horizontal section plane through the board axis (smaller files)."""
 
 
 @dataclass(frozen=True)

@@ -284,7 +284,8 @@ class Solver:
         wp.launch(K.force_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
                           wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
-                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling, n, self.chunk],
+                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling, state.load, n,
+                          self.chunk],
                   device=d)
         wp.launch(K.integrate_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,

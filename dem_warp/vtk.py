@@ -39,9 +39,10 @@ def export_snapshots(run_file, out_dir):
             x = ds.particle_position.isel(snapshot=s).values
             if not np.isfinite(x).all():
                 continue
-            f = ds.particle_contact_force.isel(snapshot=s).values
             p = out / f"{Path(run_file).stem}_snap{s:02d}.vtk"
-            write_vtk_points(p, x, {"radius": ds.particle_radius.values, "velocity": ds.particle_velocity.isel(snapshot=s).values,
-                                    "contact_force": f, "contact_force_magnitude": np.linalg.norm(f, axis=1)})
+            write_vtk_points(p, x, {"radius": ds.particle_radius.values,
+                                    "velocity": ds.particle_velocity.isel(snapshot=s).values,
+                                    "net_force": ds.particle_net_force.isel(snapshot=s).values,
+                                    "contact_force": ds.particle_contact_force.isel(snapshot=s).values})
             paths.append(p)
     return paths

@@ -10,7 +10,7 @@ import xarray as xr
 from scipy.optimize import brentq, curve_fit
 from scipy.signal import find_peaks
 
-PARTICLE_VARS = ("particle_position", "particle_velocity", "particle_contact_force", "particle_radius")
+PARTICLE_VARS = ("particle_position", "particle_velocity", "particle_net_force", "particle_contact_force", "particle_radius")
 
 
 # --------------------------------------------------------------------------- opening runs

@@ -26,8 +26,9 @@ def diffusion_angle(snapshot, plane="vertical", *, origin=None, half_thickness=N
     """Opening angle [deg] of the strongly loaded region ahead of the board.
 
     snapshot: Dataset with ``particle_position`` (particle, axis) [m] and
-    ``particle_contact_force`` (particle, axis) [N] (``open_snapshot``), or a
-    dict of numpy arrays with those keys.  origin: (x_face, y0, z0) of the
+    ``particle_contact_force`` (particle) [N]: the sum of the magnitudes of
+    each particle's contact and bond forces (``open_snapshot``), or a dict of
+    numpy arrays with those keys (a (particle, 3) force is reduced to its norm).  origin: (x_face, y0, z0) of the
     board face centre [m] (default from the run's scene attributes).
     """
     import json
@@ -38,6 +39,8 @@ def diffusion_angle(snapshot, plane="vertical", *, origin=None, half_thickness=N
     f = np.asarray(snapshot["particle_contact_force"], float)
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError("particle_position must have shape (particle, 3)")
+    if f.ndim == 2:
+        f = np.linalg.norm(f, axis=1)
     attrs = getattr(snapshot, "attrs", {}) or {}
     radius = float(np.median(np.asarray(snapshot["particle_radius"]))) if "particle_radius" in snapshot else None
     if origin is None:
@@ -54,10 +57,10 @@ def diffusion_angle(snapshot, plane="vertical", *, origin=None, half_thickness=N
     cut = np.abs(x[:, cut_axis] - (y0 if plane == "vertical" else z0)) <= half_thickness
     ahead = x[:, 0] - x0
     reach = reach or float(ahead.max())
-    sel = cut & (ahead > 0) & (ahead <= reach) & np.isfinite(f).all(1)
+    sel = cut & (ahead > 0) & (ahead <= reach) & np.isfinite(f)
     if sel.sum() < 10:
         raise ValueError(f"diffusion_angle: only {int(sel.sum())} particles in the {plane} section ahead of the board")
-    mag = np.linalg.norm(f[sel], axis=1)
+    mag = f[sel]
     thr = float(np.quantile(mag, quantile)) if threshold is None else float(threshold)
     strong = mag >= thr
     xs = ahead[sel][strong]

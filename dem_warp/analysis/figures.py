@@ -65,19 +65,22 @@ def plot_spectrum(spectrum, peaks=None, ax=None, fmax=100.0):
 
 
 def plot_section(snapshot, plane="vertical", lines=None, ax=None, half_thickness=None, scale=None):
-    """Particle contact-force vectors in a section through the board axis, with the diffusion lines."""
+    """Particles of a section through the board axis coloured by contact force,
+    with their velocity vectors and the diffusion lines."""
     plt = _plt()
     ax = ax or plt.subplots(figsize=(7, 4))[1]
     x = np.asarray(snapshot["particle_position"], float)
     f = np.asarray(snapshot["particle_contact_force"], float)
+    f = np.linalg.norm(f, axis=1) if f.ndim == 2 else f
+    v = np.asarray(snapshot["particle_velocity"], float) if "particle_velocity" in snapshot else np.zeros_like(x)
     origin = lines["origin"] if lines else (float(np.median(x[:, 0])), float(np.median(x[:, 1])), float(np.median(x[:, 2])))
     lat, cut = (2, 1) if plane == "vertical" else (1, 2)
     r = float(np.median(np.asarray(snapshot["particle_radius"]))) if "particle_radius" in snapshot else 0.004
     ht = half_thickness or 1.5 * r
     sel = np.abs(x[:, cut] - origin[cut]) <= ht
-    mag = np.linalg.norm(f[sel], axis=1)
-    sc = ax.scatter(x[sel, 0] * 1000, x[sel, lat] * 1000, c=mag, s=6, cmap="viridis")
-    ax.quiver(x[sel, 0] * 1000, x[sel, lat] * 1000, f[sel, 0], f[sel, lat], mag, cmap="viridis", scale=scale, width=0.002)
+    mag = f[sel]
+    sc = ax.scatter(x[sel, 0] * 1000, x[sel, lat] * 1000, c=mag, s=8, cmap="viridis")
+    ax.quiver(x[sel, 0] * 1000, x[sel, lat] * 1000, v[sel, 0], v[sel, lat], color="0.3", scale=scale, width=0.002)
     plt.colorbar(sc, ax=ax, label="contact force [N]")
     if lines:
         xx = np.linspace(0, x[sel, 0].max() - origin[0], 50)
