@@ -79,6 +79,8 @@ class Run:
         self.ckpt = self.out.with_suffix(".ckpt.nc")
         self.progress = progress
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        self.stop_after = None
+        """Simulate a Ctrl-C once this many samples are recorded (tests)."""
 
     # ------------------------------------------------------------------ setup
     def _channels(self):
@@ -279,7 +281,7 @@ class Run:
         step_last = state.step_count
         try:
             while sample < self.n_samples:
-                if stop["flag"]:
+                if stop["flag"] or (self.stop_after is not None and sample >= self.stop_after):
                     raise KeyboardInterrupt
                 solver.step(state, contacts, bonds)
                 k = state.step_count
