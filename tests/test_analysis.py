@@ -1,0 +1,140 @@
+"""Analysis against synthetic signals with known answers."""
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from dem_warp.analysis import (amplitude_spectrum, diffusion_angle, dominant_frequency, effective_transmission_distance,
+                               fit_attenuation, open_runs, peak_pressure, pressure_gradient, spectral_peaks)
+from dem_warp.analysis.synthetic import synthetic_run
+
+
+def test_peak_of_clean_periodic_signal_is_its_true_peak():
+    # 11 Hz sampled at 1 kHz: samples do not hit the crest exactly; the max of a
+    # cycle is within (1 - cos(pi f / fs)) of the true peak
+    ds = synthetic_run(frequency=10.0, duration=1.0)  # 10 Hz: 100 samples a cycle, crest sampled exactly
+    pk = peak_pressure(ds.pressure, ds.frequency)
+    np.testing.assert_allclose(pk.values, 40e3 * np.exp(-8.0 * ds.distance.values), rtol=1e-12)
+    ds = synthetic_run(frequency=11.0, duration=1.0)
+    pk = peak_pressure(ds.pressure)
+    tol = 1 - math.cos(math.pi * 11.0 / 1000.0)
+    np.testing.assert_allclose(pk.values, 40e3 * np.exp(-8.0 * ds.distance.values), rtol=tol)
+
+
+def test_peak_uses_the_last_five_cycles():
+    ds = synthetic_run(frequency=10.0, duration=1.0, distances=(0.1,))
+    # a transient in the first cycles must not count
+    p = ds.pressure.copy()
+    p[:200] *= 3.0
+    assert float(peak_pressure(p, 10.0)[0]) == pytest.approx(40e3 * math.exp(-0.8))
+    assert float(peak_pressure(p, 10.0, start_cycle=0)[0]) > 1.5 * 40e3 * math.exp(-0.8)
+
+
+def test_peak_bad_input_is_an_error():
+    short = synthetic_run(frequency=11.0, duration=0.5)  # 5 whole cycles: no transient cycle to skip
+    with pytest.raises(ValueError, match="too short"):
+        peak_pressure(short.pressure).values
+    ds = synthetic_run(frequency=10.0)
+    p = ds.pressure.copy()
+    p[900, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        peak_pressure(p).values
+    with pytest.raises(ValueError, match="time"):
+        peak_pressure(ds.pressure.isel(time=0), 10.0)
+
+
+def test_spectrum_sine_plus_harmonics():
+    """A = 2|X_k|/N: a 10 Hz sine of 4 kPa plus a 30 Hz harmonic of 1.2 kPa, on bins (1 s)."""
+    t = np.arange(1000) / 1000.0
+    p = 4e3 * np.sin(2 * np.pi * 10 * t) + 1.2e3 * np.sin(2 * np.pi * 30 * t) + 500.0
+    da = xr.DataArray(p, dims="time", coords={"time": t})
+    sp = amplitude_spectrum(da)
+    fr, am = dominant_frequency(sp)
+    assert fr == pytest.approx(10.0, abs=1.0)  # within the bin width 1/T = 1 Hz
+    assert am == pytest.approx(4e3, rel=1e-9)
+    pk = spectral_peaks(sp, prominence=80.0)
+    assert list(np.round(pk.frequency.values)) == [10.0, 30.0]
+    assert pk.amplitude.values[1] == pytest.approx(1.2e3, rel=1e-9)
+    assert float(sp.sel(frequency=0.0)) == pytest.approx(0.0, abs=1e-6)  # mean removed
+    # off-bin: 10.5 Hz still found within one bin
+    p2 = 4e3 * np.sin(2 * np.pi * 10.5 * t)
+    fr2, _ = dominant_frequency(amplitude_spectrum(xr.DataArray(p2, dims="time", coords={"time": t})))
+    assert abs(fr2 - 10.5) <= 1.0
+
+
+def test_exponential_data_gives_exact_distance_and_r2():
+    x = np.linspace(0, 0.6, 13)
+    for terms, coef in ((1, [50e3, 6.0]), (2, [30e3, 20.0, 12e3, 2.5])):
+        y = sum(a * np.exp(-b * x) for a, b in zip(coef[0::2], coef[1::2]))
+        fit = fit_attenuation(x, y, terms=terms)
+        assert fit.r2 == pytest.approx(1.0, abs=1e-10)
+        # the exact crossing of the true curve with 5 kPa
+        from scipy.optimize import brentq
+        true = brentq(lambda s: sum(a * np.exp(-b * s) for a, b in zip(coef[0::2], coef[1::2])) - 5e3, 0, 10)
+        assert fit.distance_at(5e3) == pytest.approx(true, rel=1e-6)
+        assert effective_transmission_distance(x, y, 5e3, terms).value == pytest.approx(true, rel=1e-6)
+
+
+def test_transmission_never_reached_is_a_clear_result():
+    x = np.linspace(0, 0.6, 13)
+    y = 50e3 * np.exp(-0.1 * x)  # barely decays
+    td = effective_transmission_distance(x, y, 5e3, terms=1)
+    assert not td.reached and math.isnan(td.value) and "stays above" in td.reason
+    with pytest.raises(ValueError):
+        fit_attenuation(x[:3], y[:3], terms=2)
+
+
+def test_gradient_per_factor():
+    f = xr.DataArray([10e3, 14e3, 20e3], dims="frequency", coords={"frequency": ("frequency", [7.0, 9.0, 11.0], {"units": "Hz"})})
+    g = pressure_gradient(f, "frequency")
+    np.testing.assert_allclose(g.values, [2e3, 3e3])  # Pa/Hz
+    np.testing.assert_allclose(g.frequency.values, [8.0, 10.0])
+
+
+@pytest.mark.parametrize("plane, half_angle", [("vertical", 20.0), ("horizontal", 35.0)])
+def test_diffusion_angle_of_a_known_wedge(plane, half_angle):
+    """Particles on a grid; those inside a wedge |lateral| < x tan(a) ahead of the
+    board carry a large force, the rest a small one: the angle is 2a."""
+    h = 0.004
+    g = np.stack(np.meshgrid(np.arange(0, 0.4, h), np.arange(-0.2, 0.2, h), np.arange(-0.2, 0.2, h),
+                             indexing="ij"), -1).reshape(-1, 3)
+    g = g[(np.abs(g[:, 1]) < 3 * h) | (np.abs(g[:, 2]) < 3 * h)]
+    lat = g[:, 2] if plane == "vertical" else g[:, 1]
+    strong = np.abs(lat) < g[:, 0] * math.tan(math.radians(half_angle))
+    force = np.where(strong, 10.0, 1.0)
+    snap = {"particle_position": g, "particle_contact_force": force, "particle_radius": np.full(len(g), h / 2)}
+    ang = diffusion_angle(snap, plane, origin=(0.0, 0.0, 0.0), reach=0.3, threshold=5.0, half_thickness=1.5 * h / 2, bins=10)
+    # edge particles lie within one grid spacing of the true lines: error ~ atan(h / reach)
+    assert ang == pytest.approx(2 * half_angle, abs=math.degrees(2 * h / 0.3) + 0.5)
+
+
+def test_lazy_over_twenty_runs_does_not_load_snapshots(tmp_path):
+    files = []
+    for k in range(20):
+        ds = synthetic_run(frequency=[7.0, 9.0, 11.0, 13.0, 15.0][k % 5], soil_depth=0.2 + 0.05 * (k // 5),
+                           duration=1.0, particles=200_000, snapshots=2, seed=k)
+        p = tmp_path / f"run{k:02d}.nc"
+        ds.to_netcdf(p)
+        files.append(p)
+    snapshot_bytes = 20 * 2 * 200_000 * 16
+    runs = open_runs(files)
+    assert "particle_position" not in runs and runs.sizes["run"] == 20
+    assert runs.pressure.chunks is not None  # dask-backed: nothing read yet
+    tracemalloc.start()
+    pk = peak_pressure(runs.pressure, runs.frequency).compute()
+    _, peak_mem = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert pk.dims == ("run", "distance")
+    np.testing.assert_allclose(pk.isel(run=0).values, 40e3 * np.exp(-8.0 * runs.distance.values),
+                               rtol=1 - math.cos(math.pi * 15 / 1000))
+    assert peak_mem < snapshot_bytes / 10  # flat: the snapshots never came into memory
+
+
+def test_open_runs_missing_variable_is_an_error(tmp_path):
+    ds = synthetic_run().drop_vars("pressure")
+    ds.to_netcdf(tmp_path / "a.nc")
+    runs = open_runs([tmp_path / "a.nc"])
+    with pytest.raises(AttributeError):
+        runs.pressure
