@@ -36,6 +36,7 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
             "nbr_shear": contacts.list.shear.numpy(), "x_ref": contacts.x_ref.numpy(),
             "wall_shear": contacts.wall_shear.numpy(), "skin": np.array([contacts.skin]),
             "rebuild_count": np.array([contacts.rebuild_count], dtype=np.int64),
+            "nbr_half": np.array([contacts.half], dtype=np.int64),
             "wall_mask": contacts.wall_mask.numpy(), "wall_offset_ref": contacts.wall_offset_ref.numpy(),
         })
     if bonds is not None:
@@ -91,6 +92,9 @@ def restore_state(model: Model, arrays: dict) -> State:
 def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     m = solver.model
     d = m.device
+    half = int(np.asarray(arrays.get("nbr_half", [0]))[0])
+    if half != solver.half:
+        arrays = convert_layout(arrays, solver.half)
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
     c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap)
     c.list = _empty_list(m.particle_count, cap, d)
@@ -101,6 +105,7 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     c.x_ref.assign(wp.array(np.asarray(arrays["x_ref"], np.float32), dtype=wp.vec3, device=d))
     c.wall_shear.assign(wp.array(np.asarray(arrays["wall_shear"], np.float32), dtype=wp.vec3, device=d))
     c.rebuild_flag.zero_()
+    c.half = solver.half
     c.rebuild_count = int(np.asarray(arrays["rebuild_count"])[0])
     if "wall_mask" in arrays and len(np.asarray(arrays["wall_mask"])) == m.particle_count:
         c.wall_mask.assign(wp.array(np.asarray(arrays["wall_mask"], np.int32), dtype=int, device=d))
@@ -168,4 +173,36 @@ def subset(arrays: dict, keep: np.ndarray) -> dict:
         out["bond_pairs"] = new_id[bp[ok]] if len(bp) else bp
         for k in ("bond_fn", "bond_ft", "bond_mn", "bond_mt", "bond_active"):
             out[k] = np.asarray(arrays[k])[ok]
+    return out
+
+
+def convert_layout(arrays: dict, half: int) -> dict:
+    """Neighbour lists between the full (both directions) and half (j > i)
+    layouts, keeping every pair's tangential history (xi_ji = -xi_ij)."""
+    n = len(np.asarray(arrays["nbr_count"]))
+    cap = int(np.asarray(arrays["nbr_capacity"])[0])
+    cnt = np.asarray(arrays["nbr_count"])
+    idx = np.asarray(arrays["nbr_index"]).reshape(n, cap)
+    sh = np.asarray(arrays["nbr_shear"]).reshape(n, cap, 3)
+    ii = np.repeat(np.arange(n), cnt)
+    mask = np.arange(cap)[None, :] < cnt[:, None]
+    jj, xs = idx[mask], sh[mask]
+    if half:
+        keep = jj > ii
+        ii, jj, xs = ii[keep], jj[keep], xs[keep]
+    else:
+        ii, jj, xs = np.concatenate([ii, jj]), np.concatenate([jj, ii]), np.concatenate([xs, -xs])
+    order = np.lexsort((jj, ii))
+    ii, jj, xs = ii[order], jj[order], xs[order]
+    new_cnt = np.bincount(ii, minlength=n)
+    new_cap = max(int(new_cnt.max()) if n else 1, 1)
+    start = np.concatenate([[0], np.cumsum(new_cnt)[:-1]])
+    slot = np.arange(len(ii)) - start[ii]
+    idx2 = np.zeros((n, new_cap), np.int32)
+    sh2 = np.zeros((n, new_cap, 3), np.float32)
+    idx2[ii, slot] = jj
+    sh2[ii, slot] = xs
+    out = dict(arrays)
+    out.update(nbr_count=new_cnt.astype(np.int32), nbr_index=idx2.reshape(-1), nbr_shear=sh2.reshape(-1, 3),
+               nbr_capacity=np.array([new_cap]), nbr_half=np.array([half]))
     return out

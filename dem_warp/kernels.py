@@ -177,6 +177,7 @@ def build_neighbors_kernel(
     nbr_new: NeighborList,
     overflow: wp.array(dtype=int),
     x_ref: wp.array(dtype=wp.vec3),
+    half: int,
     n_items: int,
     chunk: int,
 ):
@@ -190,7 +191,7 @@ def build_neighbors_kernel(
         query = wp.hash_grid_query(grid, xi, query_radius)
         j = int(0)
         while wp.hash_grid_query_next(query, j):
-            if j != i:
+            if j != i and (half == 0 or j > i):
                 d = wp.length(x[j] - xi)
                 if d < ri + radius[j] + skin:
                     if count < nbr_new.capacity:
@@ -316,9 +317,18 @@ def force_kernel(
     t_out: wp.array(dtype=wp.vec3),
     roll_out: wp.array(dtype=float),
     load_out: wp.array(dtype=float),
+    half: int,
     n_items: int,
     chunk: int,
 ):
+    """Forces and torques on each particle.
+
+    half = 0: the neighbour list is full and each particle gathers its own
+    forces (GPU: no atomics, deterministic).  half = 1: the list holds each
+    pair once (j > i) and the pair's reaction is added to j (the CPU, which
+    runs the threads one after another, so the sum is still deterministic);
+    the outputs must then be zeroed before the launch.
+    """
     tid = wp.tid()
     for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
         xi = x[i]
@@ -371,6 +381,15 @@ def force_kernel(
                 roll += rolling_torque_magnitude(pp.mu_r, fp, li)
                 if probe >= 0:
                     sig += wp.outer(li * n, fc)
+                if half != 0:
+                    wp.atomic_add(f_out, j, -fc)
+                    wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
+                    wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
+                    wp.atomic_add(load_out, j, wp.length(fc))
+                    if probes.count > 0:
+                        pj = probes.particle_probe[j]
+                        if pj >= 0:
+                            wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, fc) * dt)
             else:
                 nbr.shear[slot] = wp.vec3(0.0)
 
@@ -440,10 +459,16 @@ def force_kernel(
 
         if probe >= 0:
             wp.atomic_add(probes.moment_impulse, probe, sig * dt)
-        f_out[i] = f
-        t_out[i] = tq
-        roll_out[i] = roll
-        load_out[i] = load
+        if half != 0:
+            wp.atomic_add(f_out, i, f)
+            wp.atomic_add(t_out, i, tq)
+            wp.atomic_add(roll_out, i, roll)
+            wp.atomic_add(load_out, i, load)
+        else:
+            f_out[i] = f
+            t_out[i] = tq
+            roll_out[i] = roll
+            load_out[i] = load
 
 
 # --------------------------------------------------------------------------- integration

@@ -60,6 +60,8 @@ class Contacts:
         self.grid = wp.HashGrid(grid_dim, grid_dim, grid_dim, device=d)
         self.rebuild_count = 0
         self.grow_count = 0
+        self.half = 0
+        """1: the list holds each pair once (j > i); 0: both directions."""
 
     @property
     def capacity(self) -> int:
@@ -74,6 +76,12 @@ class Contacts:
         jj = np.concatenate([idx[i, : cnt[i]] for i in range(len(cnt))]) if len(cnt) else np.zeros(0, int)
         keep = ii < jj
         return np.stack([ii[keep], jj[keep]], axis=1)
+
+    def numpy_lists(self):
+        """(count [N], index [N, K], shear [N, K, 3]) host copies."""
+        cap = self.list.capacity
+        return (self.list.count.numpy(), self.list.index.numpy().reshape(-1, cap),
+                self.list.shear.numpy().reshape(-1, cap, 3))
 
 
 class Bonds:
@@ -196,6 +204,8 @@ class Solver:
         # work items per thread: 1 on CUDA; on the CPU a chunk amortises the
         # per-thread copy of the kernel arguments that Warp's CPU backend makes
         self.chunk = 1 if model.device.is_cuda else 256
+        # neighbour-list layout: full (gather) on CUDA, half (each pair once) on the CPU
+        self.half = 0 if model.device.is_cuda else 1
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
 
     def _dim(self, n: int) -> int:
@@ -233,6 +243,7 @@ class Solver:
 
     def contacts(self, state: State) -> Contacts:
         c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity)
+        c.half = self.half
         self.rebuild(state, c)
         return c
 
@@ -247,7 +258,7 @@ class Solver:
                 c.spare = _empty_list(m.particle_count, c.list.capacity, d)
             wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
                       inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
-                              c.overflow, c.x_ref, m.particle_count, self.chunk], device=d)
+                              c.overflow, c.x_ref, self.half, m.particle_count, self.chunk], device=d)
             need = int(c.overflow.numpy()[0])
             if need == 0:
                 break
@@ -281,11 +292,16 @@ class Solver:
             wp.launch(K.bond_kernel, dim=self._dim(b.count),
                       inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt, b.count,
                               self.chunk], device=d)
+        if self.half:
+            state.f.zero_()
+            state.torque.zero_()
+            state.rolling.zero_()
+            state.load.zero_()
         wp.launch(K.force_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
                           wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
-                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling, state.load, n,
-                          self.chunk],
+                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
+                          self.half, n, self.chunk],
                   device=d)
         wp.launch(K.integrate_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,

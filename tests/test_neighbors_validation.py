@@ -22,13 +22,18 @@ def listed_pairs(c):
     cap = c.list.capacity
     cnt = c.list.count.numpy()
     idx = c.list.index.numpy().reshape(-1, cap)
-    full = {(i, int(j)) for i in range(len(cnt)) for j in idx[i, : cnt[i]]}
-    # the list is full (both directions): check symmetry, then reduce to i<j
+    listed = [(i, int(j)) for i in range(len(cnt)) for j in idx[i, : cnt[i]]]
+    assert len(listed) == len(set(listed))  # no duplicates
+    if c.half:  # each pair once, stored with the lower id
+        assert all(j > i for i, j in listed)
+        return set(listed)
+    full = set(listed)  # both directions: symmetric
     assert all((j, i) in full for i, j in full)
     return {(i, j) for i, j in full if i < j}
 
 
-def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng):
+@pytest.mark.parametrize("half", [0, 1])
+def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng, half):
     n = 1500
     r = rng.uniform(0.002, 0.005, n)
     x = rng.uniform(0.0, 0.12, (n, 3))
@@ -38,7 +43,9 @@ def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng):
     state = model.state()
     # capacity 2 is far too small: the build must grow it instead of dropping neighbours
     solver = dw.Solver(model, dt=1e-5, skin=0.002, neighbor_capacity=2)
+    solver.half = half  # both layouts on every device (the GPU default is 0, the CPU's 1)
     c = solver.contacts(state)
+    assert c.half == half
     assert c.grow_count >= 1 and c.capacity > 2
     xs = state.x.numpy().astype(np.float64)
     assert listed_pairs(c) == brute_pairs(xs, r, c.skin)
@@ -89,3 +96,47 @@ def test_bad_input_is_a_clear_error(device):
     b2.add_particles([[1, 0, 0]], 0.004, "t")
     with pytest.raises(ConfigError, match="interactions.s-t"):
         b2.finalize(device)
+
+
+def test_full_and_half_layouts_agree(device, rng):
+    """A bonded block (a non-chaotic system: granular collapses amplify float
+    noise) stepped with the full (gather, the GPU's) and the half (each pair
+    once, the CPU's) neighbour list moves the same to float32 summation
+    order, and a checkpoint converts between the layouts."""
+    from dem_warp import checkpoint
+    from helpers import floor
+    R = 0.004
+    g = np.stack(np.meshgrid(*[np.arange(6)] * 3, indexing="ij"), -1).reshape(-1, 3) * 2 * R * 0.999 + [0, 0, R * 0.99]
+    n = len(g)
+    vel = rng.normal(0, 0.01, g.shape)
+    out = []
+    for half in (0, 1):
+        b = builder({"s": SOFT}, {("s", "s"): (0.5, 0.3, 0.1)}, gravity=(0, 0, -9.81))
+        b.add_particles(g, R, "s", velocity=vel)
+        floor(b, "s")
+        model = b.finalize(device)
+        state = model.state()
+        solver = dw.Solver(model, dt=2e-5)
+        solver.half = half
+        c = solver.contacts(state)
+        bonds = dw.Bonds.form(model, state, c, dw.bond_params(7.85e8, 7.42e8, 5.65e7, 5.39e7, 0.0048), contact_radius=1.05 * R)
+        for _ in range(400):
+            solver.step(state, c, bonds)
+        out.append((state.x.numpy().astype(float) - g, checkpoint.collect(state, c), solver, model))
+    (xa, ca, sa, ma), (xb, cb, sb, mb) = out
+    scale = np.abs(xa).max()  # displacements since the start
+    assert scale > 1e-5
+    # summation order differs between the layouts: float32 noise, amplified by
+    # the Coulomb and rolling thresholds, stays well below 1 % of the motion
+    np.testing.assert_allclose(xa, xb, atol=3e-3 * scale)
+    # the half-list checkpoint restored by a full-list solver holds the same pairs and history
+    c2 = checkpoint.restore_contacts(sa, cb)
+    assert c2.half == 0
+    cnt, idx, sh = c2.numpy_lists()
+    cnt0, idx0, sh0 = checkpoint.restore_contacts(sa, ca).numpy_lists()
+    a = {(i, int(j)): sh[i, k].copy() for i in range(n) for k, j in enumerate(idx[i, :cnt[i]])}
+    b2 = {(i, int(j)) for i in range(n) for j in idx0[i, :cnt0[i]]}
+    assert set(a) == b2
+    for (i, j), v in a.items():
+        k = list(idx[j, :cnt[j]]).index(i)
+        np.testing.assert_array_equal(sh[j, k], -v)
