@@ -254,9 +254,17 @@ def bond_kernel(
     bonds: BondList,
     params: BondParams,
     dt: float,
+    direct: int,
+    f_out: wp.array(dtype=wp.vec3),
+    t_out: wp.array(dtype=wp.vec3),
+    load_out: wp.array(dtype=float),
+    probes: Probes,
     n_items: int,
     chunk: int,
 ):
+    """Update each bond; write its force and end torques (direct = 0: the force
+    kernel gathers them), or add them to both particles (direct = 1: the CPU,
+    serial and so deterministic; the outputs were zeroed before)."""
     tid = wp.tid()
     for b in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
         if bonds.active[b] == 0:
@@ -287,9 +295,28 @@ def bond_kernel(
         bonds.mt[b] = mt
         f_i = -fn * n + ft
         m_i = mn * n + mt
-        bonds.force_i[b] = f_i
-        bonds.torque_i[b] = m_i + wp.cross(li * n, ft)
-        bonds.torque_j[b] = -m_i + wp.cross(lj * n, ft)
+        t_i = m_i + wp.cross(li * n, ft)
+        t_j = -m_i + wp.cross(lj * n, ft)
+        if direct != 0:
+            if bonds.active[b] != 0:
+                wp.atomic_add(f_out, i, f_i)
+                wp.atomic_add(f_out, j, -f_i)
+                wp.atomic_add(t_out, i, t_i)
+                wp.atomic_add(t_out, j, t_j)
+                lf = wp.length(f_i)
+                wp.atomic_add(load_out, i, lf)
+                wp.atomic_add(load_out, j, lf)
+                if probes.count > 0:
+                    pi = probes.particle_probe[i]
+                    if pi >= 0:
+                        wp.atomic_add(probes.moment_impulse, pi, wp.outer(li * n, f_i) * dt)
+                    pj = probes.particle_probe[j]
+                    if pj >= 0:
+                        wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, f_i) * dt)
+        else:
+            bonds.force_i[b] = f_i
+            bonds.torque_i[b] = t_i
+            bonds.torque_j[b] = t_j
 
 
 # --------------------------------------------------------------------------- forces

@@ -288,19 +288,19 @@ class Solver:
             wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
                       inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
                               contacts.rebuild_flag], device=d)
-        if b.count:
-            wp.launch(K.bond_kernel, dim=self._dim(b.count),
-                      inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt, b.count,
-                              self.chunk], device=d)
         if self.half:
             state.f.zero_()
             state.torque.zero_()
             state.rolling.zero_()
             state.load.zero_()
+        if b.count:
+            wp.launch(K.bond_kernel, dim=self._dim(b.count),
+                      inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt, self.half,
+                              state.f, state.torque, state.load, self.probes, b.count, self.chunk], device=d)
         wp.launch(K.force_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
                           wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
-                          int(b.count > 0), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
+                          int(b.count > 0 and not self.half), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
                           self.half, n, self.chunk],
                   device=d)
         wp.launch(K.integrate_kernel, dim=self._dim(n),
