@@ -53,20 +53,24 @@ def build(n, device, bonds):
     return model, state, solver, contacts, bl
 
 
-def measure(n, device, bonds, steps, warmup):
+def measure(n, device, bonds, steps, warmup, repeat=3):
+    """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``)."""
     model, state, solver, contacts, bl = build(n, device, bonds)
     for _ in range(warmup):
         solver.step(state, contacts, bl)
     wp.synchronize_device(device)
     r0 = contacts.rebuild_count
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        solver.step(state, contacts, bl)
-    wp.synchronize_device(device)
-    el = time.perf_counter() - t0
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            solver.step(state, contacts, bl)
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t0)
+    el = float(np.median(times))
     nb = bl.count / model.particle_count if bl else 0.0
     return dict(n=model.particle_count, bonds_per_particle=2 * nb, steps=steps, seconds=el,
-                psps=model.particle_count * steps / el, rebuilds=contacts.rebuild_count - r0)
+                psps=model.particle_count * steps / el, rebuilds=(contacts.rebuild_count - r0) / repeat)
 
 
 def main(argv=None):
@@ -76,17 +80,18 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--modes", nargs="+", default=["unbonded", "bonded"])
+    ap.add_argument("--repeat", type=int, default=3, help="timed blocks; the median is reported")
     a = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device(a.device)
     name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}")
-    print(f"{'mode':<10} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'seconds':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
+    print(f"{'mode':<10} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
     for n in a.n:
         for mode in a.modes:
-            r = measure(n, a.device, mode == "bonded", a.steps, a.warmup)
+            r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat)
             print(f"{mode:<10} {r['n']:>10} {r['bonds_per_particle']:>8.2f} {r['steps']:>6} {r['seconds']:>9.3f} "
-                  f"{r['psps']:>17.3e} {r['rebuilds']:>8}", flush=True)
+                  f"{r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -113,7 +113,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
     vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
     model = build_model(cfg, x, radius, device, velocity=vel)
-    dt_settle = cfg.time.dt * cfg.prepare.dt_factor
+    dt_settle = cfg.dt * cfg.prepare.dt_factor
     solver = Solver(model, dt=dt_settle)
     state = model.state()
     contacts = solver.contacts(state)
@@ -125,7 +125,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     keep = xs[:, 2] + radius <= cfg.fill_height
     log(f"prepare: struck off {int((~keep).sum())} particles above {cfg.fill_height:.3f} m")
     model = build_model(cfg, xs[keep], radius[keep], device, velocity=state.v.numpy()[keep])
-    solver = Solver(model, dt=cfg.time.dt)
+    solver = Solver(model, dt=cfg.dt)
     state = model.state()
     contacts = solver.contacts(state)
     settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax")

@@ -115,7 +115,7 @@ class Run:
         pr.particle_probe = wp.full(model.particle_count, -1, dtype=int, device=d)
         pr.moment_impulse = wp.zeros(max(pr.count, 1), dtype=wp.mat33, device=d)
         self.probes = pr
-        self.solver = Solver(model, dt=cfg.time.dt, probes=pr)
+        self.solver = Solver(model, dt=cfg.dt, probes=pr)
         b = cfg.soil.bonds
         self.bond_params = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress,
                                        b.critical_shear_stress, b.radius) if b is not None and b.enabled else None
@@ -139,7 +139,7 @@ class Run:
         self.w_sensor = model.wall_index("sensor") if cfg.sensor.enabled else -1
         self.fs = cfg.time.sample_rate
         self.n_samples = int(round(cfg.time.duration * self.fs))
-        self.steps_total = int(math.ceil((relax + cfg.time.duration) / cfg.time.dt - 1e-9))
+        self.steps_total = int(math.ceil((relax + cfg.time.duration) / cfg.dt - 1e-9))
 
     def _initial_arrays(self):
         cfg = self.cfg
@@ -257,7 +257,7 @@ class Run:
             rec["snap_done"] = np.zeros(len(snaps), np.int64)
         self.rec = rec
         snaps = self._snapshot_times()
-        dt = cfg.time.dt
+        dt = cfg.dt
         state, solver, contacts, bonds = self.state, self.solver, self.contacts, self.bonds
         samples_per_ckpt = max(1, int(round(cfg.time.checkpoint_interval * self.fs)))
         bar = None
@@ -426,11 +426,15 @@ class Run:
                 ds[name] = (dims, arr, {"units": u, "long_name": ln})
             ds["particle_radius"] = ("particle", self.model.radius_np[keep], {"units": "m"})
             ds["particle_index"] = ("particle", np.arange(self.model.particle_count)[keep], {"long_name": "particle id in the run"})
+        if self.bonds is not None:
+            bpos = self.bonds.broken_positions(self.state)
+            ds["broken_bond_position"] = (("broken_bond", "axis"), bpos,
+                                          {"units": "m", "long_name": "midpoint of each broken bond when the file was written"})
         bp = self.bond_params
         ds.attrs.update({
             "title": f"dem_warp run {run_name(cfg)}", "Conventions": "CF-1.10", "source": f"dem_warp {__version__}",
             "scene": cfg.name, "amplitude": bd.amplitude, "frequency": bd.frequency, "soil_depth": cfg.soil.depth,
-            "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.time.dt,
+            "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.dt,
             "sample_rate": self.fs, "duration": cfg.time.duration, "particle_count": self.model.particle_count,
             "removed_particles": self.removed, "device": str(self.device), "complete": int(complete),
             "samples_written": n, "wall_seconds": wall, "prepared_file": self.prepared_file,

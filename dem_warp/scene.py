@@ -106,7 +106,8 @@ class ProbeConfig:
 
 @dataclass(frozen=True)
 class TimeConfig:
-    dt: float = q("s")
+    dt: float = q("s", 0.0)
+    """Time step [s]; 0: use rayleigh_fraction."""
     duration: float = q("s", 1.0)
     """Vibration time of a run [s]."""
     sample_rate: float = q("Hz", 1000.0)
@@ -114,6 +115,8 @@ class TimeConfig:
     """Relaxation after inserting the sensor, before the board moves [s]."""
     checkpoint_interval: float = q("s", 0.1)
     """Simulated time between checkpoints [s]."""
+    rayleigh_fraction: float = q("", 0.0)
+    """dt as a fraction of the particles' Rayleigh time step, when dt = 0 [-]."""
 
 
 @dataclass(frozen=True)
@@ -171,6 +174,16 @@ class SceneConfig:
     source: str = ""
     """Path of the scene file (folder for relative paths)."""
 
+    @property
+    def dt(self) -> float:
+        """The time step [s]: time.dt, or time.rayleigh_fraction x the Rayleigh step of the smallest particle."""
+        if self.time.dt > 0:
+            return self.time.dt
+        from .materials import rayleigh_time_step
+        m = self.materials[self.soil.material]
+        r = self.soil.radius * (1 - self.soil.radius_spread)
+        return self.time.rayleigh_fraction * rayleigh_time_step(r, m.density, m.shear_modulus, m.poisson_ratio)
+
     # ---- derived geometry
     @property
     def fill_height(self) -> float:
@@ -206,7 +219,7 @@ class SceneConfig:
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity")}
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
-        keep["dt"] = self.time.dt
+        keep["dt"] = self.dt
         return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
     def with_overrides(self, overrides) -> "SceneConfig":
@@ -416,9 +429,12 @@ def validate(c: SceneConfig):
     if 0.5 * bd.size[1] > 0.5 * c.bin.size[1] - 2 * s.radius:
         raise ConfigError("board.size[1]", bd.size[1], "narrower than the bin by more than two particle diameters")
     t = c.time
-    check_range("time.dt", t.dt, 0.0, lo_open=True)
+    if t.dt == 0:
+        check_range("time.rayleigh_fraction", t.rayleigh_fraction, 0.0, 1.0, lo_open=True)
+    else:
+        check_range("time.dt", t.dt, 0.0, lo_open=True)
     check_range("time.duration", t.duration, 0.0, lo_open=True)
-    check_range("time.sample_rate", t.sample_rate, 0.0, 0.5 / t.dt, lo_open=True)
+    check_range("time.sample_rate", t.sample_rate, 0.0, 0.5 / c.dt, lo_open=True)
     check_range("time.sensor_relax_time", t.sensor_relax_time, 0.0)
     check_range("time.checkpoint_interval", t.checkpoint_interval, 0.0, lo_open=True)
     se = c.sensor

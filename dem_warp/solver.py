@@ -126,6 +126,15 @@ class Bonds:
     def intact(self) -> int:
         return int(self.data.active.numpy()[: self.count].sum()) if self.count else 0
 
+    def broken_positions(self, state: State) -> np.ndarray:
+        """Midpoints of the broken bonds at the current positions [m], shape [broken, 3]."""
+        if self.count == 0:
+            return np.zeros((0, 3))
+        act = self.data.active.numpy()[: self.count]
+        x = state.x.numpy().astype(np.float64)
+        p = self.pairs[act == 0]
+        return 0.5 * (x[p[:, 0]] + x[p[:, 1]])
+
     @staticmethod
     def form(model: Model, state: State, contacts: Contacts, params: BondParams, *, contact_radius=None,
              materials=None) -> "Bonds":
@@ -189,11 +198,16 @@ class Solver:
     damping: Cundall local damping for quasi-static relaxation (0 = none).
     """
 
-    def __init__(self, model: Model, dt: float, *, skin: float | None = None, damping: float = 0.0,
-                 neighbor_capacity: int = 16, probes=None):
+    def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
+                 skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None):
         self.model = model
-        check_range("dt", dt, 0.0, lo_open=True)
         dt_r = model.rayleigh_time_step()
+        if dt is None:
+            if rayleigh_fraction is None:
+                raise ConfigError("dt", None, "give dt [s] or rayleigh_fraction (e.g. 0.2)")
+            check_range("rayleigh_fraction", rayleigh_fraction, 0.0, 1.0, lo_open=True)
+            dt = rayleigh_fraction * dt_r
+        check_range("dt", dt, 0.0, lo_open=True)
         if dt > dt_r:
             raise ConfigError("dt", dt, f"must not exceed the Rayleigh time step {dt_r:.4g} s of these particles")
         self.dt = float(dt)

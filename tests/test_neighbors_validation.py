@@ -90,6 +90,12 @@ def test_bad_input_is_a_clear_error(device):
     with pytest.raises(ConfigError, match=r"^dt = .*Rayleigh time step"):
         dw.Solver(model, dt=1.01 * dt_r)
     dw.Solver(model, dt=0.99 * dt_r)
+    # dt as a fraction of the Rayleigh step: dt_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766)
+    import math
+    assert dt_r == pytest.approx(math.pi * 0.004 * math.sqrt(2600 / 1e7) / (0.1631 * 0.3 + 0.8766), rel=1e-12)
+    assert dw.Solver(model, rayleigh_fraction=0.2).dt == pytest.approx(0.2 * dt_r, rel=1e-12)
+    with pytest.raises(ConfigError, match="rayleigh_fraction"):
+        dw.Solver(model, rayleigh_fraction=1.5)
     # a pair without interaction
     b2 = builder({"s": SOFT, "t": SOFT}, {("s", "s"): (0.5, 0.3, 0.0)})
     b2.add_particles([[0, 0, 0]], 0.004, "s")

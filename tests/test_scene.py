@@ -49,6 +49,9 @@ def test_scenes_load_with_units_and_overrides():
     assert s.bin.size == pytest.approx((1.0, 0.6, 0.6))
     q = load_scene(QUICKSTART, ["board.frequency='13 Hz'", "soil.depth='55 mm'"])
     assert q.board.frequency == 13.0 and q.soil.depth == pytest.approx(0.055)
+    r = load_scene(QUICKSTART, ["time.dt=0", "time.rayleigh_fraction=0.2"])
+    from dem_warp.materials import rayleigh_time_step
+    assert r.dt == pytest.approx(0.2 * rayleigh_time_step(0.005, 2600, 9.6e6, 0.27))
     assert parse("2 kPa", "Pa", "k") == 2000.0
     with pytest.raises(ConfigError):
         parse("2 kg", "Pa", "k")
