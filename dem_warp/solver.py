@@ -72,8 +72,9 @@ class Contacts:
         cap = self.list.capacity
         cnt = self.list.count.numpy()
         idx = self.list.index.numpy().reshape(-1, cap)
+        mask = np.arange(cap)[None, :] < cnt[:, None]
         ii = np.repeat(np.arange(len(cnt)), cnt)
-        jj = np.concatenate([idx[i, : cnt[i]] for i in range(len(cnt))]) if len(cnt) else np.zeros(0, int)
+        jj = idx[mask]  # row-major: the same order as ii
         keep = ii < jj
         return np.stack([ii[keep], jj[keep]], axis=1)
 
@@ -124,7 +125,8 @@ class Bonds:
         return self.data.count
 
     def intact(self) -> int:
-        return int(self.data.active.numpy()[: self.count].sum()) if self.count else 0
+        """Bonds not broken (reads one counter from the device)."""
+        return self.count - int(self.data.broken_count.numpy()[0]) if self.count else 0
 
     def broken_positions(self, state: State) -> np.ndarray:
         """Midpoints of the broken bonds at the current positions [m], shape [broken, 3]."""
