@@ -9,8 +9,8 @@ mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
 case "${1:-all}" in
   tests)
-    python3 -m pip install -q --no-index pytest 2>/dev/null || true
-    python3 -m pytest -q -x -k cuda tests 2>&1 | tee "$OUT/tests_cuda.log" | tail -15 ;;
+    python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_laws.py tests/test_impact.py tests/test_walls_rolling.py \
+      tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -15 ;;
   bench)
     python3 benchmarks/bench_bed.py --device cuda:0 --n 100000 1000000 2000000 --steps 300 --warmup 30 2>&1 \
       | grep -v "^Warp\|Module" | tee "$OUT/bench_gpu.txt" ;;
