@@ -190,3 +190,18 @@ def test_resume_gives_the_uninterrupted_record(tiny_prepared):
     np.testing.assert_array_equal(a.pressure.values, b.pressure.values)  # CPU: bit-identical
     np.testing.assert_array_equal(a.board_force.values, b.board_force.values)
     np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)
+
+
+def test_cli_reports_bad_input_and_lists_the_design(capsys):
+    from dem_warp.cli import main
+    rc = main(["run", str(QUICKSTART), "--device", "cpu", "--set", "sensor.distance=0.5"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "sensor.distance = 0.5" in err
+    rc = main(["sweep", str(QUICKSTART), "--dry-run"])
+    out = capsys.readouterr().out.strip().splitlines()
+    # single-factor design: 5 + 5 + 5 levels, the shared centre point once
+    assert rc == 0 and len(out) == 13
+    rc = main(["sweep", str(QUICKSTART), "--dry-run", "--distances", "--factors", "frequency"])
+    out = capsys.readouterr().out.strip().splitlines()
+    # physical sensor at every design distance beyond the board's travel + a particle diameter
+    assert len(out) == 5 * 4  # 30, 60, 100, 140 mm (0 is the board face)
