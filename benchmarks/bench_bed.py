@@ -44,7 +44,7 @@ def build(n, device, bonds):
         b.add_wall(dw.Wall(name, v, t, "plastic"))
     model = b.finalize(device)
     state = model.state()
-    solver = dw.Solver(model, dt=4.04486e-5)
+    solver = dw.Solver(model, dt=3.0e-5)  # the study scene's step (below the bond stability bound)
     contacts = solver.contacts(state)
     bl = None
     if bonds:
