@@ -1,21 +1,32 @@
 #!/usr/bin/env bash
-# The GPU session: CUDA tests, throughput table, one full-scale study run.
-# Run on the device machine after warp is installed (see docs/gpu.md):
-#   bash benchmarks/gpu_session.sh tests|bench|study
+# The GPU session: CUDA tests, throughput table, a full-scale study run.
+# Run on the device machine after warp is installed (docs/gpu.md):
+#   bash benchmarks/gpu_session.sh tests|bench|study|short|all
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT/gpu.txt"
+filt() { grep -v "^Warp\|^Module\|CUDA Toolkit\|Devices:\|\"cpu\"\|\"cuda:0\"\|Kernel cache\|/root/.cache"; }
+tests() {
+  timeout "${1:-300}" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_laws.py tests/test_impact.py \
+    tests/test_walls_rolling.py tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py 2>&1 \
+    | tee "$OUT/tests_cuda.log" | tail -15
+}
+bench() {
+  timeout "${2:-300}" python3 benchmarks/bench_bed.py --device cuda:0 --n ${1:-100000 1000000 2000000} --steps 300 --repeat 3 \
+    --warmup 30 2>&1 | filt | tee "$OUT/bench_gpu.txt"
+}
+study() {  # $1: extra --set overrides for a shorter run
+  ( time python3 -m dem_warp.cli prepare scenes/study.toml --device cuda:0 --no-progress $1 ) 2>&1 | filt | tee "$OUT/study_prepare.log"
+  ( time python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --out "$OUT/study_run.nc" $1 ) 2>&1 \
+    | filt | tee "$OUT/study_run.log"
+}
+SHORT="--set prepare.settle_time=0.3 --set time.duration=0.2 --set output.snapshot_cycle=1 --set output.snapshot_phases=[0.0,0.25]"
 case "${1:-all}" in
-  tests)
-    python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_laws.py tests/test_impact.py tests/test_walls_rolling.py \
-      tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -15 ;;
-  bench)
-    python3 benchmarks/bench_bed.py --device cuda:0 --n 100000 1000000 2000000 --steps 300 --warmup 30 2>&1 \
-      | grep -v "^Warp\|Module" | tee "$OUT/bench_gpu.txt" ;;
-  study)
-    # full scale: prepare the 0-moment state of the 300 mm depth, then one 1 s run (probes + sensor at 250 mm)
-    ( time python3 -m dem_warp.cli prepare scenes/study.toml --device cuda:0 --no-progress ) 2>&1 | grep -v "^Warp\|Module" | tee "$OUT/study_prepare.log"
-    ( time python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --out "$OUT/study_run.nc" ) 2>&1 | grep -v "^Warp\|Module" | tee "$OUT/study_run.log" ;;
+  tests) tests ;;
+  bench) bench ;;
+  study) study "" ;;
+  short) study "$SHORT" ;;
+  all) tests 180; bench "100000 1000000" 150; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
