@@ -28,5 +28,5 @@ case "${1:-all}" in
   bench) bench ;;
   study) study "" ;;
   short) study "$SHORT" ;;
-  all) tests 180; bench "100000 1000000" 150; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
+  all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
