@@ -124,6 +124,8 @@ def test_full_and_half_layouts_agree(device, rng):
         state = model.state()
         solver = dw.Solver(model, dt=2e-5)
         solver.half = half
+        if half == 0:
+            solver.chunk = 1  # the GPU's launch configuration: one particle per thread
         c = solver.contacts(state)
         bonds = dw.Bonds.form(model, state, c, dw.bond_params(7.85e8, 7.42e8, 5.65e7, 5.39e7, 0.0048), contact_radius=1.05 * R)
         for _ in range(400):
