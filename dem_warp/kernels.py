@@ -16,9 +16,9 @@ Layout (see docs/architecture.md):
 import warp as wp
 
 from .laws.bond import BondParams, bond_broken, bond_increment
-from .laws.normal import PairParams, hertz_normal
+from .laws.contact import hertz_mindlin
+from .laws.normal import PairParams
 from .laws.rolling import rolling_torque_magnitude
-from .laws.tangential import mindlin_tangential
 
 MOTION_FIXED = wp.constant(0)
 MOTION_SINE = wp.constant(1)
@@ -395,13 +395,8 @@ def force_kernel(
                 li = ri - 0.5 * delta
                 lj = rj - 0.5 * delta
                 v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
-                vn = wp.dot(v_rel, n)
-                fn, s_n = hertz_normal(delta, vn, pp.E_star, r_star, m_star, pp.beta)
-                fp = wp.max(fn, 0.0)
-                v_t = v_rel - vn * n
-                ft, xi_t = mindlin_tangential(nbr.shear[slot], n, v_t, dt, delta, fp, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
+                fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, nbr.shear[slot], dt, pp, r_star, m_star)
                 nbr.shear[slot] = xi_t
-                fc = -fn * n + ft
                 f += fc
                 load += wp.length(fc)
                 tq += wp.cross(li * n, ft)
@@ -438,13 +433,8 @@ def force_kernel(
                         n = d / dist
                         pp = pairs[mat_i * material_count + walls.material[w]]
                         v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
-                        vn = wp.dot(v_rel, n)
-                        fn, s_n = hertz_normal(delta, vn, pp.E_star, ri, mi, pp.beta)
-                        fp = wp.max(fn, 0.0)
-                        v_t = v_rel - vn * n
-                        ft, xi_t = mindlin_tangential(wall_shear[hslot], n, v_t, dt, delta, fp, pp.G_star, ri, mi, pp.beta, pp.mu_s)
+                        fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
                         wall_shear[hslot] = xi_t
-                        fc = -fn * n + ft
                         f += fc
                         load += wp.length(fc)
                         tq += wp.cross(dist * n, ft)
