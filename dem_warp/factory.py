@@ -104,10 +104,30 @@ def packing_fraction(cfg: SceneConfig, x, radius) -> float:
     return float(np.sum(4 / 3 * math.pi * radius[inside] ** 3) / vol)
 
 
+def check_bond_step(cfg: SceneConfig, z: int = 6):
+    """Fail early (before settling) when dt exceeds the bond stability bound
+    for z = 6 bonds on a particle, the fewest a settled bonded bed gives its
+    most bonded particles; the exact check follows bond formation."""
+    b = cfg.soil.bonds
+    if b is None or not b.enabled:
+        return
+    from .errors import ConfigError
+    from .solver import bond_time_step_bound
+    rho = cfg.materials[cfg.soil.material].density
+    r = cfg.soil.radius * (1 - cfg.soil.radius_spread)
+    m = rho * 4.0 / 3.0 * math.pi * r**3
+    p = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress, b.critical_shear_stress, b.radius)
+    bound = bond_time_step_bound(p, m, r, z)
+    if cfg.dt > bound:
+        raise ConfigError("time.dt", cfg.dt, f"must not exceed {bound:.4g} s, the stability bound of these bonds for "
+                          f"{z} bonds on a particle (docs/physics.md)")
+
+
 def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print) -> Path:
     """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path."""
     device = wp.get_device(device)
     t_wall = time.perf_counter()
+    check_bond_step(cfg)
     rng = np.random.default_rng(cfg.prepare.seed)
     x, radius = lattice(cfg, rng)
     log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")

@@ -238,15 +238,9 @@ class Solver:
         (tests/test_bonds.py) the rotational bound is sharp: just above it a
         mode rings without decay.
         """
-        p = bonds.params
         m = self.model
         z = int(np.bincount(bonds.pairs.ravel(), minlength=m.particle_count).max())
-        k = max(p.normal_stiffness, p.shear_stiffness) * p.area
-        m_min = float(m.mass_np.min())
-        i = 0.4 * m.mass_np * m.radius_np**2
-        k_rot = p.shear_stiffness * p.area * m.radius_np**2 + 0.5 * p.normal_stiffness * p.polar_moment
-        w2_rot = float(np.max(2.0 * z * k_rot / i))
-        return min(2.0 / math.sqrt(2.0 * z * k / m_min), 2.0 / math.sqrt(w2_rot)), z
+        return bond_time_step_bound(bonds.params, m.mass_np, m.radius_np, z), z
 
     def check_bonds(self, bonds: "Bonds"):
         """Raise ConfigError when dt exceeds :meth:`bond_time_step_bound`."""
@@ -326,6 +320,18 @@ class Solver:
         wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt], device=d)
         state.step_count += 1
         wp.capture_if(contacts.rebuild_flag, on_true=lambda: self.rebuild(state, contacts))
+
+
+def bond_time_step_bound(p: BondParams, mass, radius, z: int) -> float:
+    """min over particles of the translational and rotational Gershgorin
+    bounds (see Solver.bond_time_step_bound) for z bonds a particle [s]."""
+    mass = np.atleast_1d(np.asarray(mass, float))
+    radius = np.broadcast_to(np.asarray(radius, float), mass.shape)
+    k = max(p.normal_stiffness, p.shear_stiffness) * p.area
+    inertia = 0.4 * mass * radius**2
+    k_rot = p.shear_stiffness * p.area * radius**2 + 0.5 * p.normal_stiffness * p.polar_moment
+    w2 = max(float(np.max(2.0 * z * k / mass)), float(np.max(2.0 * z * k_rot / inertia)))
+    return 2.0 / math.sqrt(w2)
 
 
 def _no_probes(device):

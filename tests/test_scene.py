@@ -36,6 +36,17 @@ def test_bad_scene_values_name_the_key(override, key):
     assert key in str(e.value)
 
 
+def test_study_step_is_checked_against_the_bond_bound():
+    """The study's stated step (4.04486e-5 s) exceeds the bonds' rotational
+    bound for 6 bonds (3.5e-5 s): prepare refuses it before settling."""
+    from dem_warp.factory import check_bond_step
+    cfg = load_scene(ROOT / "scenes" / "study.toml", ["time.dt=4.04486e-5"])
+    with pytest.raises(ConfigError, match="time.dt") as e:
+        check_bond_step(cfg)
+    assert "3.54e-05" in str(e.value)
+    check_bond_step(load_scene(ROOT / "scenes" / "study.toml"))  # 3.0e-5 s passes
+
+
 def test_scenes_load_with_units_and_overrides():
     s = load_scene(ROOT / "scenes" / "study.toml")
     # every number of the study, in SI
