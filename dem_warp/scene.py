@@ -326,6 +326,14 @@ def from_dict(raw: dict, source: str = "") -> SceneConfig:
         for side in (a, b):
             if side not in mats:
                 raise ConfigError(f"{key}.pair", [a, b], f"materials must be defined; known: {sorted(mats)}")
+        known_i = {"restitution", "static_friction", "rolling_friction"}
+        extra = set(vals) - known_i
+        if extra:
+            k = sorted(extra)[0]
+            raise ConfigError(f"{key}.{k}", vals[k], f"unknown key; known: {sorted(known_i)}")
+        missing = known_i - set(vals)
+        if missing:
+            raise ConfigError(f"{key}.{sorted(missing)[0]}", None, "required")
         ia = Interaction(float(vals["restitution"]), float(vals["static_friction"]), float(vals["rolling_friction"]))
         ia.validate(f"{key}({a}-{b})")
         inter.append((a, b, ia))

@@ -28,6 +28,9 @@ from scenes import QUICKSTART, ROOT, tiny
     ("time.dt=-1e-5", "time.dt"),
     ("probes.distances=[0.0, 0.03, 0.04]", "probes.distances"),  # overlapping probe volumes
     ("soil.depth=0.01", "soil.depth"),                   # board not buried
+    ("interactions=[{pair=['soil','soil'], restitution=0.25, static_friction=0.4}]", "interactions[0].rolling_friction"),
+    ("interactions=[{pair=['soil','soil'], restitution=0.25, static_frction=0.4, rolling_friction=0.1}]",
+     "interactions[0].static_frction"),
 ])
 def test_bad_scene_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
