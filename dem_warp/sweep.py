@@ -50,11 +50,36 @@ def _complete(path) -> bool:
         return False
 
 
+def _run_task(scene_dict, source, overrides, device, resume):
+    """One sweep task: (scene, overrides) -> output path.  Picklable, so an
+    executor (concurrent.futures, or dask.distributed's ``client.get_executor()``)
+    can run it in another process or on another machine."""
+    from .scene import from_dict
+    cfg = from_dict(scene_dict, source=source).with_overrides(overrides)
+    return str(Run(cfg, device, out=default_output(cfg), progress=False, log=lambda m: None).execute(resume=resume))
+
+
 def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "depth"), distances=False, resume=True,
-              dry_run=False, progress=True, log=None):
+              dry_run=False, progress=True, log=None, executor=None):
+    """Run the design; with ``executor`` (a concurrent.futures.Executor) the
+    incomplete runs are submitted as independent tasks and awaited."""
     log = log or (lambda m: print(m, file=sys.stderr))
     runs = design_runs(cfg, factors, distances)
     outs = []
+    if executor is not None and not dry_run:
+        raw = cfg.to_dict()
+        raw.pop("source", None)
+        futures = []
+        for ov in runs:
+            c = cfg.with_overrides(ov)
+            out = default_output(c)
+            outs.append(out)
+            if out.exists() and _complete(out):
+                continue
+            futures.append(executor.submit(_run_task, raw, cfg.source, ov, device, resume))
+        for f in futures:
+            log(f"sweep: wrote {f.result()}")
+        return outs
     for i, ov in enumerate(runs):
         c = cfg.with_overrides(ov)
         out = default_output(c)
