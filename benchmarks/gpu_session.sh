@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU session: CUDA tests, throughput table, a full-scale study run.
 # Run on the device machine after warp is installed (docs/gpu.md):
-#   bash benchmarks/gpu_session.sh tests|bench|study|short|all
+#   bash benchmarks/gpu_session.sh tests|bench|study|short|b1|all
+# b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
@@ -22,11 +23,16 @@ study() {  # $1: extra --set overrides for a shorter run
   ( time python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --out "$OUT/study_run.nc" $1 ) 2>&1 \
     | filt | tee "$OUT/study_run.log"
 }
+quick() {
+  ( time timeout "${1:-120}" python3 -m dem_warp.cli run scenes/quickstart.toml --device cuda:0 --no-progress \
+    --out "$OUT/quick_cuda.nc" ) 2>&1 | filt | tee "$OUT/quick_cuda.log" | tail -5
+}
 SHORT="--set prepare.settle_time=0.3 --set time.duration=0.2 --set output.snapshot_cycle=1 --set output.snapshot_phases=[0.0,0.25]"
 case "${1:-all}" in
   tests) tests ;;
   bench) bench ;;
   study) study "" ;;
   short) study "$SHORT" ;;
+  b1) bench "100000 1000000" 170; tests 240; quick 100 ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
