@@ -25,7 +25,7 @@ from dem_warp import geometry
 R = 0.004
 
 
-def build(n, device, bonds):
+def build(n, device, bonds, graph=None):
     side = int(round(n ** (1 / 3)))
     nx, ny = side, side
     nz = int(np.ceil(n / (nx * ny)))
@@ -44,7 +44,7 @@ def build(n, device, bonds):
         b.add_wall(dw.Wall(name, v, t, "plastic"))
     model = b.finalize(device)
     state = model.state()
-    solver = dw.Solver(model, dt=3.0e-5)  # the study scene's step (below the bond stability bound)
+    solver = dw.Solver(model, dt=3.0e-5, graph=graph)  # the study scene's step (below the bond stability bound)
     contacts = solver.contacts(state)
     bl = None
     if bonds:
@@ -53,24 +53,27 @@ def build(n, device, bonds):
     return model, state, solver, contacts, bl
 
 
-def measure(n, device, bonds, steps, warmup, repeat=3):
-    """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``)."""
-    model, state, solver, contacts, bl = build(n, device, bonds)
-    for _ in range(warmup):
-        solver.step(state, contacts, bl)
+def measure(n, device, bonds, steps, warmup, repeat=3, graph=None):
+    """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
+
+    Each block is one ``Solver.advance`` call: with graphs, one captured graph
+    of ``steps`` steps (captured in the warm-up), replayed."""
+    model, state, solver, contacts, bl = build(n, device, bonds, graph)
+    solver.advance(state, contacts, bl, warmup)
+    solver.advance(state, contacts, bl, steps)  # captures the block's graph
     wp.synchronize_device(device)
     r0 = contacts.rebuild_count
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        for _ in range(steps):
-            solver.step(state, contacts, bl)
+        solver.advance(state, contacts, bl, steps)
         wp.synchronize_device(device)
         times.append(time.perf_counter() - t0)
     el = float(np.median(times))
     nb = bl.count / model.particle_count if bl else 0.0
     return dict(n=model.particle_count, bonds_per_particle=2 * nb, steps=steps, seconds=el,
-                psps=model.particle_count * steps / el, rebuilds=(contacts.rebuild_count - r0) / repeat)
+                psps=model.particle_count * steps / el, rebuilds=(contacts.rebuild_count - r0) / repeat,
+                graph=solver.graph)
 
 
 def main(argv=None):
@@ -81,17 +84,21 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--modes", nargs="+", default=["unbonded", "bonded"])
     ap.add_argument("--repeat", type=int, default=3, help="timed blocks; the median is reported")
+    ap.add_argument("--graph", choices=["auto", "on", "off", "both"], default="auto",
+                    help="captured graphs in Solver.advance (auto: the device's default, on for CUDA)")
     a = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device(a.device)
     name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}")
-    print(f"{'mode':<10} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
+    graphs = {"auto": [None], "on": [True], "off": [False], "both": [False, True]}[a.graph]
+    print(f"{'mode':<10} {'graph':>5} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
     for n in a.n:
         for mode in a.modes:
-            r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat)
-            print(f"{mode:<10} {r['n']:>10} {r['bonds_per_particle']:>8.2f} {r['steps']:>6} {r['seconds']:>9.3f} "
-                  f"{r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
+            for graph in graphs:
+                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph)
+                print(f"{mode:<10} {('on' if r['graph'] else 'off'):>5} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
+                      f"{r['steps']:>6} {r['seconds']:>9.3f} {r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -74,16 +74,17 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
     bar = _progress(steps, desc, progress)
     v_rms = float("nan")
     k = 0
-    for k in range(1, steps + 1):
-        solver.step(state, contacts)
-        if k % check_every == 0 or k == steps:
-            v = state.v.numpy()
-            v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
-            if bar is not None:
-                bar.update(check_every if k % check_every == 0 else k % check_every)
-                bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
-            if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
-                break
+    while k < steps:
+        n = min(check_every, steps - k)
+        solver.advance(state, contacts, None, n)  # one captured graph per block where graphs are on
+        k += n
+        v = state.v.numpy()
+        v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
+        if bar is not None:
+            bar.update(n)
+            bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
+        if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
+            break
     if bar is not None:
         bar.close()
     return k, v_rms

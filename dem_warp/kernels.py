@@ -159,8 +159,38 @@ def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offse
 
 
 @wp.kernel
-def advance_time_kernel(time: wp.array(dtype=wp.float64), dt: float):
+def advance_time_kernel(time: wp.array(dtype=wp.float64), dt: float, halt: wp.array(dtype=int),
+                        steps: wp.array(dtype=int)):
+    if halt[0] != 0:
+        return
     time[0] = time[0] + wp.float64(dt)
+    steps[0] = steps[0] + 1
+
+
+@wp.kernel
+def rebuild_done_kernel(overflow: wp.array(dtype=int), halt: wp.array(dtype=int), rebuilds: wp.array(dtype=int)):
+    """In a captured graph: a build that overflowed halts the remaining steps
+    (every step kernel returns at once) so the host can grow the list; one
+    that did not is counted."""
+    if overflow[0] > 0:
+        halt[0] = 1
+    else:
+        rebuilds[0] = rebuilds[0] + 1
+
+
+@wp.kernel
+def copy_list_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=int), n_items: int, chunk: int):
+    """dst = src (same capacity), the used slots only; skipped after an overflow
+    so that dst keeps the history the next build matches against."""
+    tid = wp.tid()
+    if halt[0] != 0:
+        return
+    for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        c = src.count[i]
+        dst.count[i] = c
+        for k in range(c):
+            dst.index[i * src.capacity + k] = src.index[i * src.capacity + k]
+            dst.shear[i * src.capacity + k] = src.shear[i * src.capacity + k]
 
 
 # --------------------------------------------------------------------------- neighbour list
@@ -261,11 +291,14 @@ def bond_kernel(
     probes: Probes,
     n_items: int,
     chunk: int,
+    halt: wp.array(dtype=int),
 ):
     """Update each bond; write its force and end torques (direct = 0: the force
     kernel gathers them), or add them to both particles (direct = 1: the CPU,
     serial and so deterministic; the outputs were zeroed before)."""
     tid = wp.tid()
+    if halt[0] != 0:
+        return
     for b in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
         if bonds.active[b] == 0:
             continue
@@ -347,6 +380,7 @@ def force_kernel(
     half: int,
     n_items: int,
     chunk: int,
+    halt: wp.array(dtype=int),
 ):
     """Forces and torques on each particle.
 
@@ -357,6 +391,8 @@ def force_kernel(
     the outputs must then be zeroed before the launch.
     """
     tid = wp.tid()
+    if halt[0] != 0:
+        return
     for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
         xi = x[i]
         vi = v[i]
@@ -518,6 +554,7 @@ def integrate_kernel(
     rebuild: wp.array(dtype=int),
     n_items: int,
     chunk: int,
+    halt: wp.array(dtype=int),
 ):
     """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt.
 
@@ -530,6 +567,8 @@ def integrate_kernel(
     it is only meant for quasi-static relaxation.
     """
     tid = wp.tid()
+    if halt[0] != 0:
+        return
     for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
         im = particles.inv_mass[i]
         vi = v[i]

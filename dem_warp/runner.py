@@ -279,14 +279,26 @@ class Run:
             self._zero_accumulators()  # checkpoints are taken at sample boundaries
         t_last = time.perf_counter()
         step_last = state.step_count
+        def next_event(k):
+            """Smallest step index > k that ends a sample or is due for a snapshot."""
+            kk = k
+            while True:
+                kk += 1
+                t = (kk - relax_steps) * dt
+                if t >= (sample + 1) / self.fs - 0.5 * dt:
+                    return kk
+                if any(rec["snap_done"][i] == 0 and t >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
+                    return kk
+
         try:
             while sample < self.n_samples:
                 if stop["flag"] or (self.stop_after is not None and sample >= self.stop_after):
                     raise KeyboardInterrupt
-                solver.step(state, contacts, bonds)
                 k = state.step_count
-                acc_t += dt
-                if k <= relax_steps:
+                if k < relax_steps:  # sensor growth and relaxation: step by step
+                    solver.step(state, contacts, bonds)
+                    k = state.step_count
+                    acc_t += dt
                     if k <= grow_steps:
                         self._grow_sensor(k / grow_steps, k)
                     if k == half_relax_step:
@@ -300,6 +312,12 @@ class Run:
                         acc_t = 0.0
                         bonds = self._form_bonds()
                     continue
+                # vibration: the steps up to the next sample or snapshot as one block
+                # (one captured graph, Solver.advance)
+                n_block = next_event(k) - k
+                solver.advance(state, contacts, bonds, n_block)
+                k = state.step_count
+                acc_t += n_block * dt
                 t_vib = (k - relax_steps) * dt
                 for s_i, ts in enumerate(snaps):
                     if rec["snap_done"][s_i] == 0 and t_vib >= ts - 0.5 * dt:
@@ -319,7 +337,7 @@ class Run:
                     if sample % samples_per_ckpt == 0 and sample < self.n_samples:
                         self._checkpoint(sample)
                         self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
-                if bar is not None and (k % 200 == 0):
+                if bar is not None and (k - bar.n >= 200):
                     now = time.perf_counter()
                     bar.update(k - bar.n)
                     bar.set_postfix(t=f"{t_vib:.3f}s", sps=f"{(k - step_last) / max(now - t_last, 1e-9):.0f}")

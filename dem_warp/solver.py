@@ -57,8 +57,12 @@ class Contacts:
         """Wall offsets at the last build [m], shape [W]."""
         self.rebuild_flag = wp.ones(1, dtype=int, device=d)
         self.overflow = wp.zeros(1, dtype=int, device=d)
+        self.halt = wp.zeros(1, dtype=int, device=d)
+        """1 after a build inside a captured graph overflowed: the graph's remaining steps do nothing."""
+        self.rebuilds_dev = wp.zeros(1, dtype=int, device=d)
+        """Builds done inside captured graphs."""
         self.grid = wp.HashGrid(grid_dim, grid_dim, grid_dim, device=d)
-        self.rebuild_count = 0
+        self._rebuilds_host = 0
         self.grow_count = 0
         self.half = 0
         """1: the list holds each pair once (j > i); 0: both directions."""
@@ -66,6 +70,16 @@ class Contacts:
     @property
     def capacity(self) -> int:
         return self.list.capacity
+
+    @property
+    def rebuild_count(self) -> int:
+        """Neighbour-list builds so far (eager and in graphs; reading it synchronises)."""
+        return self._rebuilds_host + int(self.rebuilds_dev.numpy()[0])
+
+    @rebuild_count.setter
+    def rebuild_count(self, value: int):
+        self._rebuilds_host = int(value)
+        self.rebuilds_dev.zero_()
 
     def pairs(self):
         """Current neighbour pairs (i < j) as an int array [P, 2] (host copy)."""
@@ -201,7 +215,8 @@ class Solver:
     """
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
-                 skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None):
+                 skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
+                 graph: bool | None = None):
         self.model = model
         dt_r = model.rayleigh_time_step()
         if dt is None:
@@ -223,6 +238,12 @@ class Solver:
         # neighbour-list layout: full (gather) on CUDA, half (each pair once) on the CPU
         self.half = 0 if model.device.is_cuda else 1
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
+        self.graph = True if graph is None else bool(graph)
+        """advance() replays its steps as one captured graph (default on; on CUDA it removes the
+        per-step host synchronisation, on the CPU the per-launch Python overhead)."""
+        self._graphs = {}
+        self._steps_dev = wp.zeros(1, dtype=int, device=model.device)
+        self._no_halt = wp.zeros(1, dtype=int, device=model.device)
 
     def _dim(self, n: int) -> int:
         return (n + self.chunk - 1) // self.chunk
@@ -275,6 +296,82 @@ class Solver:
             c.spare = _empty_list(m.particle_count, int(math.ceil(need * 1.25)), d)
             c.grow_count += 1
         c.list, c.spare = c.spare, c.list
+        c._rebuilds_host += 1
+        self._rebuild_walls_probes(state, c)
+
+    def step(self, state: State, contacts: Contacts, bonds: Bonds | None = None):
+        """Advance ``state`` by one dt, in place (one host synchronisation: the rebuild check)."""
+        b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+        self._launch_step(state, contacts, b, self._no_halt)
+        state.step_count += 1
+        wp.capture_if(contacts.rebuild_flag, on_true=lambda: self.rebuild(state, contacts))
+
+    def advance(self, state: State, contacts: Contacts, bonds: Bonds | None = None, steps: int = 1):
+        """Advance ``state`` by ``steps`` steps, in place; the same result as
+        calling :meth:`step` that often.
+
+        With ``self.graph`` (the default) the steps are captured once
+        as a graph -- each step's rebuild check a conditional node -- and
+        replayed: no host synchronisation inside the block, one after it.  A
+        rebuild inside the graph that overflows the list's capacity sets
+        ``contacts.halt``; the remaining steps then do nothing, and the host
+        grows the list and carries on, so no contact is dropped.
+        """
+        steps = int(steps)
+        if not self.graph or steps < 1:
+            for _ in range(steps):
+                self.step(state, contacts, bonds)
+            return
+        while steps > 0:
+            g = self._graph(state, contacts, bonds, steps)
+            self._steps_dev.zero_()
+            wp.capture_launch(g)
+            if int(contacts.halt.numpy()[0]) == 0:
+                state.step_count += steps
+                return
+            done = int(self._steps_dev.numpy()[0])
+            state.step_count += done
+            steps -= done
+            contacts.halt.zero_()
+            self.rebuild(state, contacts)  # eager: grows the capacity (the graphs are rebuilt)
+
+    def _graph(self, state, contacts, bonds, steps):
+        b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+        c = contacts
+        if c.spare.capacity != c.list.capacity:
+            c.spare = _empty_list(self.model.particle_count, c.list.capacity, self.model.device)
+        key = (id(state), id(c), id(c.list), id(c.spare), id(b), b.count, id(self.probes), self.dt, self.damping,
+               c.skin, c.wall_skin)
+        hit = self._graphs.get(steps)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        if len(self._graphs) > 8:
+            self._graphs.clear()
+        with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
+            for _ in range(steps):
+                self._launch_step(state, c, b, c.halt)
+                wp.capture_if(c.rebuild_flag, on_true=lambda: self._rebuild_captured(state, c))
+        self._graphs[steps] = (key, cap.graph)
+        return cap.graph
+
+    def _rebuild_captured(self, state: State, c: Contacts):
+        """The rebuild as it runs inside a graph: fixed buffers (build into
+        ``spare``, copy back), no host reads; an overflow halts (see advance)."""
+        m = self.model
+        d = m.device
+        n = m.particle_count
+        c.grid.build(state.x, c.query_radius)
+        c.overflow.zero_()
+        wp.launch(K.build_neighbors_kernel, dim=self._dim(n),
+                  inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
+                          c.overflow, c.x_ref, self.half, n, self.chunk], device=d)
+        wp.launch(K.rebuild_done_kernel, dim=1, inputs=[c.overflow, c.halt, c.rebuilds_dev], device=d)
+        wp.launch(K.copy_list_kernel, dim=self._dim(n), inputs=[c.spare, c.list, c.halt, n, self.chunk], device=d)
+        self._rebuild_walls_probes(state, c)
+
+    def _rebuild_walls_probes(self, state: State, c: Contacts):
+        m = self.model
+        d = m.device
         if m.wall_data.count:
             if m.wall_data.count > 31:
                 raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
@@ -284,16 +381,13 @@ class Solver:
                       inputs=[state.x, m.particles.radius, m.wall_data, 0.5 * c.skin + c.wall_skin, c.wall_mask,
                               c.wall_offset_ref], device=d)
         c.rebuild_flag.zero_()
-        c.rebuild_count += 1
         if self.probes.count > 0:
             wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[state.x, self.probes], device=d)
 
-    def step(self, state: State, contacts: Contacts, bonds: Bonds | None = None):
-        """Advance ``state`` by one dt, in place."""
+    def _launch_step(self, state: State, contacts: Contacts, b: Bonds, halt):
         m = self.model
         d = m.device
         n = m.particle_count
-        b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
         if m.wall_data.count:
             wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
                       inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
@@ -306,20 +400,18 @@ class Solver:
         if b.count:
             wp.launch(K.bond_kernel, dim=self._dim(b.count),
                       inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt, self.half,
-                              state.f, state.torque, state.load, self.probes, b.count, self.chunk], device=d)
+                              state.f, state.torque, state.load, self.probes, b.count, self.chunk, halt], device=d)
         wp.launch(K.force_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
                           wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
                           int(b.count > 0 and not self.half), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
-                          self.half, n, self.chunk],
+                          self.half, n, self.chunk, halt],
                   device=d)
         wp.launch(K.integrate_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,
                           self.damping, self.dt, contacts.x_ref, (0.5 * contacts.skin) ** 2, contacts.rebuild_flag,
-                          n, self.chunk], device=d)
-        wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt], device=d)
-        state.step_count += 1
-        wp.capture_if(contacts.rebuild_flag, on_true=lambda: self.rebuild(state, contacts))
+                          n, self.chunk, halt], device=d)
+        wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt, halt, self._steps_dev], device=d)
 
 
 def bond_time_step_bound(p: BondParams, mass, radius, z: int) -> float:

@@ -1,0 +1,95 @@
+"""Solver.advance with captured graphs gives the same result as step(), bit for bit.
+
+The graph path (the default on CUDA, where it removes the per-step host
+synchronisation and launch overhead) captures a block of steps once, each
+step's neighbour-list rebuild a conditional node, and replays it.  Warp
+captures and replays graphs on the CPU too, so the same code runs here.
+Equality is exact: the same kernels in the same order on the same data,
+with the rebuild building into the spare list and copying back instead of
+swapping the two.
+"""
+import numpy as np
+import pytest
+
+import dem_warp as dw
+from dem_warp import geometry
+
+from helpers import builder
+
+SOFT = (2600.0, 1.0e7, 0.3)
+R = 0.004
+
+
+def scene(device, half, graph, spacing, capacity=16):
+    """A lattice of spheres over a floor that oscillates, in a box; bonds in the lowest layer."""
+    b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
+                gravity=(0.0, 0.0, -9.81))
+    g = np.stack(np.meshgrid(np.arange(6), np.arange(6), np.arange(8), indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(7)
+    x = g * spacing + R + rng.uniform(0, 0.05 * R, g.shape)  # jitter: rolling and sliding, not a crystal
+    b.add_particles(x, R, "s", velocity=rng.normal(0.0, 0.25, g.shape))  # [m/s]: several rebuilds per block
+    side = 6 * spacing + 2 * R
+    for name, (v, t) in geometry.open_box_plates([0, 0, -0.0005], [side, side, 0.2]).items():
+        motion = dw.Motion(kind="sine", amplitude=0.0005, direction=(0, 0, 1), frequency=40.0) if name == "floor" else dw.Motion()
+        b.add_wall(dw.Wall(name, v, t, "w", motion=motion))
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=2e-5, neighbor_capacity=capacity, graph=graph)
+    solver.half = half
+    c = solver.contacts(state)
+    bonds = None
+    if spacing < 2.01 * R:
+        bottom = np.nonzero(g[:, 2] == 0)[0]
+        bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
+        keep = np.isin(bonds.pairs, bottom).all(1)
+        bonds = dw.Bonds(model, bonds.pairs[keep], bonds.params)
+    return model, state, solver, c, bonds
+
+
+def snapshot(model, state, c):
+    return {"x": state.x.numpy(), "v": state.v.numpy(), "w": state.omega.numpy(), "f": state.f.numpy(),
+            "t": state.time.numpy(), "wall_f": model.wall_data.force.numpy(), "wall_shear": c.wall_shear.numpy(),
+            "pairs": c.pairs(), "steps": state.step_count, "rebuilds": c.rebuild_count}
+
+
+def assert_same(a, b):
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("half", [0, 1])
+def test_graph_equals_eager_with_rebuilds_bonds_and_moving_wall(device, half):
+    spacing = 2.0 * R * 0.9995  # touching: contacts, bonds, settling, rebuilds
+    out = {}
+    for graph in (False, True):
+        model, state, solver, c, bonds = scene(device, half, graph, spacing)
+        assert bonds is not None and bonds.count > 0
+        r0 = c.rebuild_count
+        for block in (150, 150, 37):  # the same block twice (graph replay), then another length
+            solver.advance(state, c, bonds, block)
+        out[graph] = snapshot(model, state, c)
+        out[graph]["rebuilds"] -= r0
+        out[graph]["bonds"] = bonds.data.fn.numpy()
+    assert out[True]["steps"] == 337
+    assert out[True]["rebuilds"] >= 2, "the window must contain in-graph rebuilds"
+    assert_same(out[False], out[True])
+
+
+def test_graph_overflow_halts_grows_and_matches_eager(device):
+    """Particles that come together inside a graph overflow the list's capacity:
+    the build halts the rest of the block, the host grows the list, nothing is dropped."""
+    out = {}
+    for graph in (False, True):
+        model, state, solver, c, _ = scene(device, 0, graph, 3.0 * R, capacity=1)
+        assert c.capacity == 1  # far apart: the first build needs no room
+        # bring them to touching distance (no overlap) and demand a rebuild, as a large motion would
+        g = (state.x.numpy() - R) / (3.0 * R)
+        state.x.assign((g * 2.0 * R * 1.0005 + R).astype(np.float32))
+        c.rebuild_flag.fill_(1)
+        grow0 = c.grow_count
+        solver.advance(state, c, None, 60)
+        assert c.grow_count > grow0 and c.capacity >= 6
+        out[graph] = snapshot(model, state, c)
+    assert out[True]["steps"] == 60
+    assert int(out[True]["t"][0] / 2e-5 + 0.5) == 60
+    assert_same(out[False], out[True])
