@@ -16,7 +16,7 @@ tests() {
 }
 bench() {
   timeout "${2:-300}" python3 benchmarks/bench_bed.py --device cuda:0 --n ${1:-100000 1000000 2000000} --steps 300 --repeat 3 \
-    --warmup 30 2>&1 | filt | tee "$OUT/bench_gpu.txt"
+    --warmup 30 ${GRAPH:-} 2>&1 | filt | tee "$OUT/bench_gpu.txt"
 }
 study() {  # $1: extra --set overrides for a shorter run
   ( time python3 -m dem_warp.cli prepare scenes/study.toml --device cuda:0 --no-progress $1 ) 2>&1 | filt | tee "$OUT/study_prepare.log"
@@ -33,6 +33,6 @@ case "${1:-all}" in
   bench) bench ;;
   study) study "" ;;
   short) study "$SHORT" ;;
-  b1) bench "100000 1000000" 170; tests 240; quick 100 ;;
+  b1) GRAPH="--graph both" bench "100000 1000000" 250; tests 180; quick 80 ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
