@@ -11,7 +11,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 filt() { grep -v "^Warp\|^Module\|CUDA Toolkit\|Devices:\|\"cpu\"\|\"cuda:0\"\|Kernel cache\|/root/.cache"; }
 tests() {
   timeout "${1:-300}" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_laws.py tests/test_impact.py \
-    tests/test_walls_rolling.py tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py 2>&1 \
+    tests/test_walls_rolling.py tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py tests/test_graph.py 2>&1 \
     | tee "$OUT/tests_cuda.log" | tail -15
 }
 bench() {
