@@ -2,6 +2,7 @@
 # The GPU session: CUDA tests, throughput table, a full-scale study run.
 # Run on the device machine after warp is installed (docs/gpu.md):
 #   bash benchmarks/gpu_session.sh tests|bench|study|short|b1|all
+# one: CUDA tests, bench 100k + 1M (graphs off/on), full study prepare + 1 s run (< 10 min)
 # b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -33,6 +34,8 @@ case "${1:-all}" in
   bench) bench ;;
   study) study "" ;;
   short) study "$SHORT" ;;
+  one) tests 120; GRAPH="--graph both" bench "100000 1000000" 150
+       timeout 280 bash -c "$(declare -f study filt); OUT=$OUT study ''" ;;
   b1) GRAPH="--graph both" bench "100000 1000000" 250; tests 180; quick 80 ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac

@@ -14,6 +14,7 @@ import pytest
 import dem_warp as dw
 from dem_warp import geometry
 
+from conftest import F32_EPS
 from helpers import builder
 
 SOFT = (2600.0, 1.0e7, 0.3)
@@ -52,9 +53,15 @@ def snapshot(model, state, c):
             "pairs": c.pairs(), "steps": state.step_count, "rebuilds": c.rebuild_count}
 
 
-def assert_same(a, b):
+def assert_same(a, b, device):
     for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        if k == "wall_f" and device != "cpu":
+            # wall sums are atomics on CUDA: their order, and so the last bits, vary from run to run;
+            # rounding of a float32 sum of N terms: <= N eps |max term|
+            n = len(a["x"])
+            np.testing.assert_allclose(a[k], b[k], rtol=0, atol=n * F32_EPS * np.abs(a[k]).max(), err_msg=k)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 @pytest.mark.parametrize("half", [0, 1])
@@ -72,7 +79,7 @@ def test_graph_equals_eager_with_rebuilds_bonds_and_moving_wall(device, half):
         out[graph]["bonds"] = bonds.data.fn.numpy()
     assert out[True]["steps"] == 337
     assert out[True]["rebuilds"] >= 2, "the window must contain in-graph rebuilds"
-    assert_same(out[False], out[True])
+    assert_same(out[False], out[True], device)
 
 
 def test_graph_overflow_halts_grows_and_matches_eager(device):
@@ -92,4 +99,4 @@ def test_graph_overflow_halts_grows_and_matches_eager(device):
         out[graph] = snapshot(model, state, c)
     assert out[True]["steps"] == 60
     assert int(out[True]["t"][0] / 2e-5 + 0.5) == 60
-    assert_same(out[False], out[True])
+    assert_same(out[False], out[True], device)
