@@ -2,7 +2,7 @@
 # The GPU session: CUDA tests, throughput table, a full-scale study run.
 # Run on the device machine after warp is installed (docs/gpu.md):
 #   bash benchmarks/gpu_session.sh tests|bench|study|short|b1|all
-# one: CUDA tests, bench 100k + 1M (graphs off/on), full study prepare + 1 s run (< 10 min)
+# one: CUDA tests, bench 1M (both slot orders) + 100k (graphs off/on), full study prepare + 1 s run (< 10 min)
 # b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -34,8 +34,10 @@ case "${1:-all}" in
   bench) bench ;;
   study) study "" ;;
   short) study "$SHORT" ;;
-  one) tests 120; GRAPH="--graph both" bench "100000 1000000" 150
-       timeout 280 bash -c "$(declare -f study filt); OUT=$OUT study ''" ;;
+  one) tests 100
+       B="python3 benchmarks/bench_bed.py --device cuda:0 --steps 300 --repeat 3 --warmup 30"
+       ( timeout 120 $B --n 1000000 --layout both; timeout 45 $B --n 100000 --graph both ) 2>&1 | filt | tee "$OUT/bench_gpu.txt"
+       timeout 270 bash -c "$(declare -f study filt); OUT=$OUT study ''" ;;
   b1) GRAPH="--graph both" bench "100000 1000000" 250; tests 180; quick 80 ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac

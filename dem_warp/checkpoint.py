@@ -17,7 +17,7 @@ import warp as wp
 import xarray as xr
 
 from .model import Model, State
-from .solver import Bonds, Contacts, Solver, _empty_list
+from .solver import Bonds, Contacts, Solver
 
 FORMAT = "dem_warp-checkpoint-1"
 
@@ -30,10 +30,11 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
         "time": state.time.numpy(), "step_count": np.array([state.step_count], dtype=np.int64),
     }
     if contacts is not None:
+        cnt, idx, sh = contacts.numpy_lists()  # particle-major [N, K] whatever the device's storage order
         out.update({
             "nbr_capacity": np.array([contacts.list.capacity], dtype=np.int64),
-            "nbr_count": contacts.list.count.numpy(), "nbr_index": contacts.list.index.numpy(),
-            "nbr_shear": contacts.list.shear.numpy(), "x_ref": contacts.x_ref.numpy(),
+            "nbr_count": cnt, "nbr_index": idx.reshape(-1), "nbr_shear": sh.reshape(-1, 3),
+            "x_ref": contacts.x_ref.numpy(),
             "wall_shear": contacts.wall_shear.numpy(), "skin": np.array([contacts.skin]),
             "rebuild_count": np.array([contacts.rebuild_count], dtype=np.int64),
             "nbr_half": np.array([contacts.half], dtype=np.int64),
@@ -96,12 +97,9 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     if half != solver.half:
         arrays = convert_layout(arrays, solver.half)
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
-    c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap)
-    c.list = _empty_list(m.particle_count, cap, d)
-    c.spare = _empty_list(m.particle_count, cap, d)
-    c.list.count.assign(wp.array(np.asarray(arrays["nbr_count"], np.int32), dtype=int, device=d))
-    c.list.index.assign(wp.array(np.asarray(arrays["nbr_index"], np.int32), dtype=int, device=d))
-    c.list.shear.assign(wp.array(np.asarray(arrays["nbr_shear"], np.float32), dtype=wp.vec3, device=d))
+    c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap, slot_major=solver.slot_major)
+    c.load_lists(arrays["nbr_count"], np.asarray(arrays["nbr_index"]).reshape(-1, cap),
+                 np.asarray(arrays["nbr_shear"]).reshape(-1, cap, 3))
     c.x_ref.assign(wp.array(np.asarray(arrays["x_ref"], np.float32), dtype=wp.vec3, device=d))
     c.wall_shear.assign(wp.array(np.asarray(arrays["wall_shear"], np.float32), dtype=wp.vec3, device=d))
     c.rebuild_flag.zero_()

@@ -76,12 +76,21 @@ class Walls:
 class NeighborList:
     capacity: int
     """Slots per particle K."""
+    stride_i: int
+    """Slot k of particle i is at i*stride_i + k*stride_k: (K, 1) particle-major (the CPU's, each
+    particle's slots together), (1, N) slot-major (CUDA: consecutive threads read consecutive words)."""
+    stride_k: int
     count: wp.array(dtype=int)
     """Neighbours of each particle, shape [N]."""
     index: wp.array(dtype=int)
-    """Neighbour ids, shape [N*K] (slot k of particle i at i*K+k)."""
+    """Neighbour ids, shape [N*K] (see stride_i)."""
     shear: wp.array(dtype=wp.vec3)
     """Tangential displacement xi of each contact [m], shape [N*K]."""
+
+
+@wp.func
+def nbr_slot(nl: NeighborList, i: int, k: int):
+    return i * nl.stride_i + k * nl.stride_k
 
 
 @wp.struct
@@ -189,8 +198,8 @@ def copy_list_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=
         c = src.count[i]
         dst.count[i] = c
         for k in range(c):
-            dst.index[i * src.capacity + k] = src.index[i * src.capacity + k]
-            dst.shear[i * src.capacity + k] = src.shear[i * src.capacity + k]
+            dst.index[nbr_slot(dst, i, k)] = src.index[nbr_slot(src, i, k)]
+            dst.shear[nbr_slot(dst, i, k)] = src.shear[nbr_slot(src, i, k)]
 
 
 # --------------------------------------------------------------------------- neighbour list
@@ -225,12 +234,12 @@ def build_neighbors_kernel(
                 d = wp.length(x[j] - xi)
                 if d < ri + radius[j] + skin:
                     if count < nbr_new.capacity:
-                        slot = i * nbr_new.capacity + count
+                        slot = nbr_slot(nbr_new, i, count)
                         nbr_new.index[slot] = j
                         xi_t = wp.vec3(0.0)
                         for k in range(n_old):
-                            if nbr_old.index[i * nbr_old.capacity + k] == j:
-                                xi_t = nbr_old.shear[i * nbr_old.capacity + k]
+                            if nbr_old.index[nbr_slot(nbr_old, i, k)] == j:
+                                xi_t = nbr_old.shear[nbr_slot(nbr_old, i, k)]
                         nbr_new.shear[slot] = xi_t
                     count += 1
         if count > nbr_new.capacity:
@@ -410,9 +419,8 @@ def force_kernel(
         load = float(0.0)
 
         # ---------------- particle-particle (full list, gather)
-        cap = nbr.capacity
         for k in range(nbr.count[i]):
-            slot = i * cap + k
+            slot = nbr_slot(nbr, i, k)
             j = nbr.index[slot]
             d = x[j] - xi
             dist = wp.length(d)

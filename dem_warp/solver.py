@@ -24,9 +24,10 @@ from .laws.bond import BondParams, make_bond_params
 from .model import Model, State
 
 
-def _empty_list(n, capacity, device):
+def _empty_list(n, capacity, device, slot_major=False):
     nl = K.NeighborList()
     nl.capacity = int(capacity)
+    nl.stride_i, nl.stride_k = (1, int(n)) if slot_major else (int(capacity), 1)
     nl.count = wp.zeros(n, dtype=int, device=device)
     nl.index = wp.zeros(n * capacity, dtype=int, device=device)
     nl.shear = wp.zeros(n * capacity, dtype=wp.vec3, device=device)
@@ -36,15 +37,19 @@ def _empty_list(n, capacity, device):
 class Contacts:
     """Neighbour list with skin, per-contact tangential history, wall history."""
 
-    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dim: int = 128, wall_skin=None):
+    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dim: int = 128, wall_skin=None,
+                 slot_major: bool = False):
         d = model.device
         n = model.particle_count
+        self._n, self._device = n, d
+        self.slot_major = bool(slot_major)
+        """Storage order of the list's slots (see NeighborList.stride_i); host copies are always [N, K]."""
         self.skin = float(skin)
         """Verlet skin [m]."""
         self.query_radius = 2.0 * model.radius_max + self.skin
         """Search radius of the hash grid [m]."""
-        self.list = _empty_list(n, capacity, d)
-        self.spare = _empty_list(n, capacity, d)
+        self.list = self.empty_list(capacity)
+        self.spare = self.empty_list(capacity)
         self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
         """Positions at the last build [m], shape [N]."""
         self.wall_shear = wp.zeros(n * max(len(model.walls), 1), dtype=wp.vec3, device=d)
@@ -81,11 +86,13 @@ class Contacts:
         self._rebuilds_host = int(value)
         self.rebuilds_dev.zero_()
 
+    def empty_list(self, capacity):
+        return _empty_list(self._n, capacity, self._device, self.slot_major)
+
     def pairs(self):
         """Current neighbour pairs (i < j) as an int array [P, 2] (host copy)."""
         cap = self.list.capacity
-        cnt = self.list.count.numpy()
-        idx = self.list.index.numpy().reshape(-1, cap)
+        cnt, idx, _ = self.numpy_lists()
         mask = np.arange(cap)[None, :] < cnt[:, None]
         ii = np.repeat(np.arange(len(cnt)), cnt)
         jj = idx[mask]  # row-major: the same order as ii
@@ -93,10 +100,26 @@ class Contacts:
         return np.stack([ii[keep], jj[keep]], axis=1)
 
     def numpy_lists(self):
-        """(count [N], index [N, K], shear [N, K, 3]) host copies."""
+        """(count [N], index [N, K], shear [N, K, 3] in m) host copies, whatever the storage order."""
         cap = self.list.capacity
-        return (self.list.count.numpy(), self.list.index.numpy().reshape(-1, cap),
-                self.list.shear.numpy().reshape(-1, cap, 3))
+        idx, sh = self.list.index.numpy(), self.list.shear.numpy()
+        if self.slot_major:
+            return self.list.count.numpy(), idx.reshape(cap, -1).T.copy(), sh.reshape(cap, -1, 3).transpose(1, 0, 2).copy()
+        return self.list.count.numpy(), idx.reshape(-1, cap), sh.reshape(-1, cap, 3)
+
+    def load_lists(self, count, index, shear):
+        """Set the list from host arrays count [N], index [N, K], shear [N, K, 3] (m)."""
+        index = np.asarray(index, np.int32)
+        shear = np.asarray(shear, np.float32)
+        cap = index.shape[1]
+        self.list = self.empty_list(cap)
+        self.spare = self.empty_list(cap)
+        if self.slot_major:
+            index, shear = index.T, shear.transpose(1, 0, 2)
+        d = self._device
+        self.list.count.assign(wp.array(np.asarray(count, np.int32), dtype=int, device=d))
+        self.list.index.assign(wp.array(np.ascontiguousarray(index).reshape(-1), dtype=int, device=d))
+        self.list.shear.assign(wp.array(np.ascontiguousarray(shear).reshape(-1, 3), dtype=wp.vec3, device=d))
 
 
 class Bonds:
@@ -237,6 +260,8 @@ class Solver:
         self.chunk = 1 if model.device.is_cuda else 256
         # neighbour-list layout: full (gather) on CUDA, half (each pair once) on the CPU
         self.half = 0 if model.device.is_cuda else 1
+        # slot storage: slot-major on CUDA (coalesced), particle-major on the CPU (each particle's slots together)
+        self.slot_major = bool(model.device.is_cuda)
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
         self.graph = True if graph is None else bool(graph)
         """advance() replays its steps as one captured graph (default on; on CUDA it removes the
@@ -273,7 +298,7 @@ class Solver:
                               f"(z = {z} bonds on one particle; see Solver.bond_time_step_bound)")
 
     def contacts(self, state: State) -> Contacts:
-        c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity)
+        c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity, slot_major=self.slot_major)
         c.half = self.half
         self.rebuild(state, c)
         return c
@@ -286,14 +311,14 @@ class Solver:
         while True:
             c.overflow.zero_()
             if c.spare.capacity != c.list.capacity and c.spare.capacity < c.list.capacity:
-                c.spare = _empty_list(m.particle_count, c.list.capacity, d)
+                c.spare = c.empty_list(c.list.capacity)
             wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
                       inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
                               c.overflow, c.x_ref, self.half, m.particle_count, self.chunk], device=d)
             need = int(c.overflow.numpy()[0])
             if need == 0:
                 break
-            c.spare = _empty_list(m.particle_count, int(math.ceil(need * 1.25)), d)
+            c.spare = c.empty_list(int(math.ceil(need * 1.25)))
             c.grow_count += 1
         c.list, c.spare = c.spare, c.list
         c._rebuilds_host += 1
@@ -339,7 +364,7 @@ class Solver:
         b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
         c = contacts
         if c.spare.capacity != c.list.capacity:
-            c.spare = _empty_list(self.model.particle_count, c.list.capacity, self.model.device)
+            c.spare = c.empty_list(c.list.capacity)
         key = (id(state), id(c), id(c.list), id(c.spare), id(b), b.count, id(self.probes), self.dt, self.damping,
                c.skin, c.wall_skin)
         hit = self._graphs.get(steps)

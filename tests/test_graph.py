@@ -21,7 +21,7 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(device, half, graph, spacing, capacity=16):
+def scene(device, half, graph, spacing, capacity=16, slot_major=None):
     """A lattice of spheres over a floor that oscillates, in a box; bonds in the lowest layer."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
                 gravity=(0.0, 0.0, -9.81))
@@ -37,6 +37,8 @@ def scene(device, half, graph, spacing, capacity=16):
     state = model.state()
     solver = dw.Solver(model, dt=2e-5, neighbor_capacity=capacity, graph=graph)
     solver.half = half
+    if slot_major is not None:
+        solver.slot_major = slot_major
     c = solver.contacts(state)
     bonds = None
     if spacing < 2.01 * R:
@@ -100,3 +102,28 @@ def test_graph_overflow_halts_grows_and_matches_eager(device):
     assert out[True]["steps"] == 60
     assert int(out[True]["t"][0] / 2e-5 + 0.5) == 60
     assert_same(out[False], out[True], device)
+
+
+@pytest.mark.parametrize("half", [0, 1])
+def test_slot_storage_orders_agree_bitwise_and_checkpoint_between_them(device, half):
+    """Slot-major storage (CUDA's default: thread i reads word k*N + i) and
+    particle-major (the CPU's: i*K + k) hold the same lists and visit each
+    particle's neighbours in the same order, so the dynamics are identical;
+    a checkpoint written from one restores into the other."""
+    from dem_warp import checkpoint
+    spacing = 2.0 * R * 0.9995
+    out = {}
+    for sm in (False, True):
+        model, state, solver, c, bonds = scene(device, half, True, spacing, capacity=2, slot_major=sm)
+        assert c.slot_major == sm and c.grow_count >= 1  # grown from 2 slots: the storage order follows
+        solver.advance(state, c, bonds, 200)
+        out[sm] = snapshot(model, state, c), checkpoint.collect(state, c, bonds), solver, c
+    assert out[True][0]["rebuilds"] >= 2  # the first build and at least one inside the graph
+    assert_same(out[False][0], out[True][0], device)
+    for k in ("nbr_count", "nbr_index", "nbr_shear"):  # checkpoints are particle-major whatever the storage
+        np.testing.assert_array_equal(out[False][1][k], out[True][1][k], err_msg=k)
+    for src, dst in ((True, False), (False, True)):
+        c2 = checkpoint.restore_contacts(out[dst][2], out[src][1])
+        assert c2.slot_major == dst
+        for a, b in zip(c2.numpy_lists(), out[src][3].numpy_lists()):
+            np.testing.assert_array_equal(a, b)

@@ -19,9 +19,7 @@ def brute_pairs(x, r, skin):
 
 
 def listed_pairs(c):
-    cap = c.list.capacity
-    cnt = c.list.count.numpy()
-    idx = c.list.index.numpy().reshape(-1, cap)
+    cnt, idx, _ = c.numpy_lists()  # [N], [N, K] whatever the storage order
     listed = [(i, int(j)) for i in range(len(cnt)) for j in idx[i, : cnt[i]]]
     assert len(listed) == len(set(listed))  # no duplicates
     if c.half:  # each pair once, stored with the lower id
@@ -32,8 +30,9 @@ def listed_pairs(c):
     return {(i, j) for i, j in full if i < j}
 
 
+@pytest.mark.parametrize("slot_major", [False, True])
 @pytest.mark.parametrize("half", [0, 1])
-def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng, half):
+def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng, half, slot_major):
     n = 1500
     r = rng.uniform(0.002, 0.005, n)
     x = rng.uniform(0.0, 0.12, (n, 3))
@@ -44,8 +43,9 @@ def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng, 
     # capacity 2 is far too small: the build must grow it instead of dropping neighbours
     solver = dw.Solver(model, dt=1e-5, skin=0.002, neighbor_capacity=2)
     solver.half = half  # both layouts on every device (the GPU default is 0, the CPU's 1)
+    solver.slot_major = slot_major  # and both storage orders (CUDA's default is slot-major)
     c = solver.contacts(state)
-    assert c.half == half
+    assert c.half == half and c.slot_major == slot_major
     assert c.grow_count >= 1 and c.capacity > 2
     xs = state.x.numpy().astype(np.float64)
     assert listed_pairs(c) == brute_pairs(xs, r, c.skin)
