@@ -14,6 +14,7 @@ matching each particle's old and new neighbour ids.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import warp as wp
@@ -349,6 +350,8 @@ class Solver:
             return
         while steps > 0:
             g = self._graph(state, contacts, bonds, steps)
+            if g is None:
+                return self.advance(state, contacts, bonds, steps)
             self._steps_dev.zero_()
             wp.capture_launch(g)
             if int(contacts.halt.numpy()[0]) == 0:
@@ -372,10 +375,16 @@ class Solver:
             return hit[1]
         if len(self._graphs) > 8:
             self._graphs.clear()
-        with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
-            for _ in range(steps):
-                self._launch_step(state, c, b, c.halt)
-                wp.capture_if(c.rebuild_flag, on_true=lambda: self._rebuild_captured(state, c))
+        try:
+            with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
+                for _ in range(steps):
+                    self._launch_step(state, c, b, c.halt)
+                    wp.capture_if(c.rebuild_flag, on_true=lambda: self._rebuild_captured(state, c))
+        except Exception as e:  # e.g. a driver without conditional graph nodes (CUDA < 12.4)
+            warnings.warn(f"dem_warp: graph capture failed on {self.model.device} ({type(e).__name__}: {e}); "
+                          "stepping without graphs (Solver.graph = False)", RuntimeWarning, stacklevel=3)
+            self.graph = False
+            return None
         self._graphs[steps] = (key, cap.graph)
         return cap.graph
 

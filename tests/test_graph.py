@@ -127,3 +127,31 @@ def test_slot_storage_orders_agree_bitwise_and_checkpoint_between_them(device, h
         assert c2.slot_major == dst
         for a, b in zip(c2.numpy_lists(), out[src][3].numpy_lists()):
             np.testing.assert_array_equal(a, b)
+
+
+def test_failed_capture_falls_back_to_steps(device, monkeypatch):
+    """Where a graph cannot be captured (a driver without conditional nodes), advance() warns and steps."""
+    import warp as wp
+
+    class Broken:
+        def __init__(self, *a, **k):
+            pass
+
+        def __enter__(self):
+            raise RuntimeError("conditional graph nodes unsupported")
+
+        def __exit__(self, *a):
+            return False
+
+    out = {}
+    for graph in (False, True):
+        model, state, solver, c, bonds = scene(device, 0, graph, 2.0 * R * 0.9995)
+        if graph:
+            monkeypatch.setattr(wp, "ScopedCapture", Broken)
+            with pytest.warns(RuntimeWarning, match="stepping without graphs"):
+                solver.advance(state, c, bonds, 40)
+            assert solver.graph is False
+        else:
+            solver.advance(state, c, bonds, 40)
+        out[graph] = snapshot(model, state, c)
+    assert_same(out[False], out[True], device)
