@@ -228,6 +228,7 @@ class Run:
     def execute(self, resume=False) -> Path:
         cfg = self.cfg
         t_wall0 = time.perf_counter()
+        self.t_io = 0.0  # [s] writing checkpoints and output
         rec = None
         if resume and self.ckpt.exists():
             arrays, attrs = checkpoint.load(self.ckpt)
@@ -279,6 +280,7 @@ class Run:
             self._zero_accumulators()  # checkpoints are taken at sample boundaries
         t_last = time.perf_counter()
         step_last = state.step_count
+        t_vib0 = k_vib0 = io0 = None
         def next_event(k):
             """Smallest step index > k that ends a sample or is due for a snapshot."""
             kk = k
@@ -314,6 +316,8 @@ class Run:
                     continue
                 # vibration: the steps up to the next sample or snapshot as one block
                 # (one captured graph, Solver.advance)
+                if t_vib0 is None:
+                    t_vib0, k_vib0, io0 = time.perf_counter(), k, self.t_io
                 n_block = next_event(k) - k
                 solver.advance(state, contacts, bonds, n_block)
                 k = state.step_count
@@ -358,7 +362,15 @@ class Run:
         path = self._write(sample, complete=True, wall=time.perf_counter() - t_wall0)
         if self.ckpt.exists():
             self.ckpt.unlink()
-        self.log(f"run: wrote {path} ({time.perf_counter() - t_wall0:.1f} s wall, {self.model.particle_count} particles)")
+        t_end = time.perf_counter()
+        n = self.model.particle_count
+        msg = f"run: wrote {path} ({t_end - t_wall0:.1f} s wall, {n} particles"
+        if t_vib0 is not None:
+            steps = state.step_count - k_vib0
+            t_step = (t_end - t_vib0) - (self.t_io - io0)
+            msg += (f"; vibration {steps} steps in {t_end - t_vib0:.1f} s, of which {self.t_io - io0:.1f} s writing"
+                    f" checkpoints and output: {n * steps / max(t_step, 1e-9):.3g} particle-steps/s stepping")
+        self.log(msg + ")")
         return path
 
     # ------------------------------------------------------------------ snapshots / output
@@ -380,11 +392,13 @@ class Run:
         self.rec["snap_done"][i] = 1
 
     def _checkpoint(self, sample):
+        t0 = time.perf_counter()
         extra = {"radius": self.model.radius_np, "material": self.model.material_np.astype(np.int32)}
         extra.update({"rec_" + k: v for k, v in self.rec.items()})
         checkpoint.save(self.ckpt, self.state, self.contacts, self.bonds, extra=extra,
                         attrs={"scene_json": json.dumps(self.cfg.to_dict(), sort_keys=True, default=str),
                                "removed_particles": self.removed, "prepared_file": self.prepared_file})
+        self.t_io += time.perf_counter() - t0
 
     def dataset(self, n: int, complete: bool, wall: float = 0.0) -> xr.Dataset:
         cfg = self.cfg
@@ -463,7 +477,9 @@ class Run:
         return ds
 
     def _write(self, n, complete, wall=0.0) -> Path:
+        t0 = time.perf_counter()
         checkpoint.write_netcdf_atomic(self.dataset(n, complete, wall), self.out)
+        self.t_io += time.perf_counter() - t0
         return self.out
 
 
