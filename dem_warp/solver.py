@@ -267,6 +267,8 @@ class Solver:
         self.graph = True if graph is None else bool(graph)
         """advance() replays its steps as one captured graph (default on; on CUDA it removes the
         per-step host synchronisation, on the CPU the per-launch Python overhead)."""
+        self.graph_unit = 20
+        """Steps per captured graph [-] (graphs are launched back to back; larger saves launches, costs memory)."""
         self._graphs = {}
         self._steps_dev = wp.zeros(1, dtype=int, device=model.device)
         self._no_halt = wp.zeros(1, dtype=int, device=model.device)
@@ -336,12 +338,13 @@ class Solver:
         """Advance ``state`` by ``steps`` steps, in place; the same result as
         calling :meth:`step` that often.
 
-        With ``self.graph`` (the default) the steps are captured once
-        as a graph -- each step's rebuild check a conditional node -- and
-        replayed: no host synchronisation inside the block, one after it.  A
-        rebuild inside the graph that overflows the list's capacity sets
-        ``contacts.halt``; the remaining steps then do nothing, and the host
-        grows the list and carries on, so no contact is dropped.
+        With ``self.graph`` (the default) the steps run as captured graphs of
+        ``graph_unit`` steps -- each step's rebuild check a conditional node
+        -- launched back to back (plus one graph for the remainder): no host
+        synchronisation inside the block, one after it.  A rebuild inside a
+        graph that overflows the list's capacity sets ``contacts.halt``; the
+        remaining steps then do nothing, and the host grows the list and
+        carries on, so no contact is dropped.
         """
         steps = int(steps)
         if not self.graph or steps < 1:
@@ -349,11 +352,17 @@ class Solver:
                 self.step(state, contacts, bonds)
             return
         while steps > 0:
-            g = self._graph(state, contacts, bonds, steps)
-            if g is None:
+            unit = min(steps, self.graph_unit)
+            reps, rest = divmod(steps, unit)
+            g = self._graph(state, contacts, bonds, unit)
+            g_rest = self._graph(state, contacts, bonds, rest) if rest and g is not None else None
+            if g is None or (rest and g_rest is None):
                 return self.advance(state, contacts, bonds, steps)
             self._steps_dev.zero_()
-            wp.capture_launch(g)
+            for _ in range(reps):
+                wp.capture_launch(g)
+            if rest:
+                wp.capture_launch(g_rest)
             if int(contacts.halt.numpy()[0]) == 0:
                 state.step_count += steps
                 return
@@ -361,7 +370,7 @@ class Solver:
             state.step_count += done
             steps -= done
             contacts.halt.zero_()
-            self.rebuild(state, contacts)  # eager: grows the capacity (the graphs are rebuilt)
+            self.rebuild(state, contacts)  # eager: grows the capacity (the graphs are captured again)
 
     def _graph(self, state, contacts, bonds, steps):
         b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
@@ -373,7 +382,7 @@ class Solver:
         hit = self._graphs.get(steps)
         if hit is not None and hit[0] == key:
             return hit[1]
-        if len(self._graphs) > 8:
+        if len(self._graphs) > 32:
             self._graphs.clear()
         try:
             with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
