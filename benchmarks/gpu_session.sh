@@ -34,10 +34,10 @@ case "${1:-all}" in
   bench) bench ;;
   study) study "" ;;
   short) study "$SHORT" ;;
-  one) tests 80
+  one) tests 60
        B="python3 benchmarks/bench_bed.py --device cuda:0 --steps 300 --repeat 3 --warmup 30"
-       ( timeout 100 $B --n 1000000 --layout both; timeout 40 $B --n 100000 --graph both ) 2>&1 | filt | tee "$OUT/bench_gpu.txt"
-       timeout 250 bash -c "$(declare -f study filt); OUT=$OUT study ''" ;;
+       ( timeout 80 $B --n 1000000 --layout both; timeout 35 $B --n 100000 --graph both ) 2>&1 | filt | tee "$OUT/bench_gpu.txt"
+       timeout 210 bash -c "$(declare -f study filt); OUT=$OUT study ''" ;;
   b1) GRAPH="--graph both" bench "100000 1000000" 250; tests 180; quick 80 ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
