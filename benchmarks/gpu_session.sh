@@ -43,7 +43,7 @@ case "${1:-all}" in
          tests/test_impact.py tests/test_bonds.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -6
        timeout 60 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 200 --repeat 2 --warmup 20 2>&1 \
          | filt | tee "$OUT/bench_gpu.txt"
-       timeout 110 bash -c "$(declare -f study filt); OUT=$OUT study '--set prepare.settle_time=0.3 --set time.duration=0.1 --set output.snapshot_cycle=-1 --set time.checkpoint_interval=0.05'" ;;
+       timeout 110 bash -c "$(declare -f study filt); OUT=$OUT study '--set prepare.settle_time=0.3 --set time.duration=0.1 --set output.snapshot_cycle=-1 --set time.checkpoint_interval=1.0'" ;;
   b1) GRAPH="--graph both" bench "100000 1000000" 250; tests 180; quick 80 ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
