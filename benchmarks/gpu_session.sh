@@ -3,6 +3,7 @@
 # Run on the device machine after warp is installed (docs/gpu.md):
 #   bash benchmarks/gpu_session.sh tests|bench|study|short|b1|all
 # one: CUDA tests, bench 1M (both slot orders) + 100k (graphs off/on), full study prepare + 1 s run (< 10 min)
+# micro: a 2-minute subset (graph and neighbour tests on CUDA, 1M and 100k bench)
 # mini: a 4-minute subset (some CUDA tests, 1M bench, full-scale bed with short settle + 0.1 s run)
 # b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
 set -uo pipefail
@@ -39,6 +40,11 @@ case "${1:-all}" in
        B="python3 benchmarks/bench_bed.py --device cuda:0 --steps 300 --repeat 3 --warmup 30"
        ( timeout 80 $B --n 1000000 --layout both; timeout 35 $B --n 100000 --graph both ) 2>&1 | filt | tee "$OUT/bench_gpu.txt"
        timeout 210 bash -c "$(declare -f study filt); OUT=$OUT study ''" ;;
+  micro) timeout 35 python3 -m pytest -q -x -p no:cacheprovider -k cuda tests/test_graph.py tests/test_neighbors_validation.py \
+         2>&1 | tee "$OUT/tests_cuda.log" | tail -4
+       ( timeout 55 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 200 --repeat 2 --warmup 20;
+         timeout 25 python3 benchmarks/bench_bed.py --device cuda:0 --n 100000 --steps 200 --repeat 2 --warmup 20 --graph both ) 2>&1 \
+         | filt | tee "$OUT/bench_gpu.txt" ;;
   mini) timeout 50 python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_graph.py tests/test_neighbors_validation.py \
          tests/test_impact.py tests/test_bonds.py 2>&1 | tee "$OUT/tests_cuda.log" | tail -6
        timeout 60 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 200 --repeat 2 --warmup 20 2>&1 \
