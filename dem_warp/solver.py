@@ -265,8 +265,8 @@ class Solver:
         self.slot_major = bool(model.device.is_cuda)
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
         self.graph = True if graph is None else bool(graph)
-        """advance() replays its steps as one captured graph (default on; on CUDA it removes the
-        per-step host synchronisation, on the CPU the per-launch Python overhead)."""
+        """advance() replays its steps as captured graphs of graph_unit steps (default on; on CUDA it
+        removes the per-step host synchronisation, on the CPU the per-launch Python overhead)."""
         self.graph_unit = 20
         """Steps per captured graph [-] (graphs are launched back to back; larger saves launches, costs memory)."""
         self._graphs = {}
