@@ -111,6 +111,7 @@ class TimeConfig:
     duration: float = q("s", 1.0)
     """Vibration time of a run [s]."""
     sample_rate: float = q("Hz", 1000.0)
+    """Output samples per second (each the mean over its sample period) [Hz]."""
     sensor_relax_time: float = q("s", 0.05)
     """Relaxation after inserting the sensor, before the board moves [s]."""
     checkpoint_interval: float = q("s", 0.1)
