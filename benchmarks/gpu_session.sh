@@ -6,6 +6,9 @@
 # micro: a 2-minute subset (graph and neighbour tests on CUDA, 1M and 100k bench)
 # mini: a 4-minute subset (some CUDA tests, 1M bench, full-scale bed with short settle + 0.1 s run)
 # b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
+# check: CUDA tests (broadphase + graphs first), 1M bench graphs off/on, quickstart on cuda:0 from the
+#        carried CPU 0-moment state (carry "prepared"), < 8 min
+# design: the study's single-factor design at full scale (13 runs, probes), tarred into $OUT/design.tar
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
@@ -51,5 +54,19 @@ case "${1:-all}" in
          | filt | tee "$OUT/bench_gpu.txt"
        timeout 110 bash -c "$(declare -f study filt); OUT=$OUT study '--set prepare.settle_time=0.3 --set time.duration=0.1 --set output.snapshot_cycle=-1 --set time.checkpoint_interval=1.0'" ;;
   b1) GRAPH="--graph both" bench "100000 1000000" 250; tests 180; quick 80 ;;
+  check)
+       timeout 45 python3 -m pytest -q -x -p no:cacheprovider -k cuda tests/test_broadphase.py tests/test_graph.py 2>&1 \
+         | tee "$OUT/tests_graph_cuda.log" | tail -4
+       B="python3 benchmarks/bench_bed.py --device cuda:0 --steps 300 --repeat 3 --warmup 30"
+       ( timeout 110 $B --n 1000000 --graph both; timeout 40 $B --n 100000 --graph both ) 2>&1 | filt | tee "$OUT/bench_gpu.txt"
+       quick 70
+       timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_neighbors_validation.py tests/test_laws.py \
+         tests/test_impact.py tests/test_walls_rolling.py tests/test_bonds.py tests/test_scene.py 2>&1 \
+         | tee "$OUT/tests_cuda.log" | tail -6 ;;
+  design)  # $DESIGN_SET: overrides (e.g. the dt); $DESIGN_T: time cap [s]
+       ( time timeout "${DESIGN_T:-480}" python3 -m dem_warp.cli sweep scenes/study.toml --device cuda:0 --no-progress \
+           --resume ${DESIGN_SET:-} ) 2>&1 | filt | tee "$OUT/design.log" | tail -40
+       ls -la runs/study prepared | tee -a "$OUT/design.log"
+       tar -cf /tmp/design.tar runs/study && split -b 15M -d /tmp/design.tar "$OUT/design.tar." ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac

@@ -159,7 +159,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         solver.rebuild(state, contacts)
         bonds = Bonds.form(model, state, contacts, params, contact_radius=b.contact_radius_factor * model.radius_np,
                            materials=[model.material_table.id(cfg.soil.material)])
-        solver.check_bonds(bonds)
+    bound, z_max = solver.bond_time_step_bound(bonds) if bonds is not None and bonds.count else (math.inf, 0)
     xf = state.x.numpy().astype(np.float64)
     phi = packing_fraction(cfg, xf, model.radius_np)
     top = float(np.max(xf[:, 2] + model.radius_np))
@@ -175,6 +175,13 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
                            "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
                            "bond_count": nb, "packing_fraction": phi, "surface_height": top,
                            "device": str(device), "wall_seconds": time.perf_counter() - t_wall,
-                           "wall_names": ",".join(w.name for w in model.walls)})
-    log(f"prepare: wrote {path} ({time.perf_counter() - t_wall:.1f} s)")
+                           "wall_names": ",".join(w.name for w in model.walls),
+                           "bond_dt_bound": bound, "max_bonds_per_particle": z_max})
+    log(f"prepare: wrote {path} ({time.perf_counter() - t_wall:.1f} s); bond stability bound {bound:.4g} s "
+        f"(at most {z_max} bonds on a particle), dt {cfg.dt:.4g} s")
+    if cfg.dt > bound:  # checked after saving: the settled bed is kept, the run refuses this dt
+        from .errors import ConfigError
+        raise ConfigError("time.dt", cfg.dt, f"must not exceed {bound:.4g} s, the stability bound of the bonds just formed "
+                          f"({z_max} bonds on one particle); the 0-moment state is saved in {path}, but a run refuses "
+                          "this dt: lower time.dt (docs/scene.md, 'The time step')")
     return path

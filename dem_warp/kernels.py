@@ -15,6 +15,7 @@ Layout (see docs/architecture.md):
 """
 import warp as wp
 
+from .broadphase import GridData, cell_coords, cell_index
 from .laws.bond import BondParams, bond_broken, bond_increment
 from .laws.contact import hertz_mindlin
 from .laws.normal import PairParams
@@ -207,7 +208,7 @@ def copy_list_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=
 
 @wp.kernel
 def build_neighbors_kernel(
-    grid: wp.uint64,
+    grid: GridData,
     x: wp.array(dtype=wp.vec3),
     radius: wp.array(dtype=float),
     query_radius: float,
@@ -220,28 +221,34 @@ def build_neighbors_kernel(
     n_items: int,
     chunk: int,
 ):
+    """Neighbours within R_i + R_j + skin from the 27 cells around each particle
+    (broadphase.CellGrid, cell >= query_radius); particles taken in cell order."""
     tid = wp.tid()
     for t in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
-        i = wp.hash_grid_point_id(grid, t)
+        i = grid.sorted_ids[t]
         xi = x[i]
         ri = radius[i]
         n_old = nbr_old.count[i]
         count = int(0)
-        query = wp.hash_grid_query(grid, xi, query_radius)
-        j = int(0)
-        while wp.hash_grid_query_next(query, j):
-            if j != i and (half == 0 or j > i):
-                d = wp.length(x[j] - xi)
-                if d < ri + radius[j] + skin:
-                    if count < nbr_new.capacity:
-                        slot = nbr_slot(nbr_new, i, count)
-                        nbr_new.index[slot] = j
-                        xi_t = wp.vec3(0.0)
-                        for k in range(n_old):
-                            if nbr_old.index[nbr_slot(nbr_old, i, k)] == j:
-                                xi_t = nbr_old.shear[nbr_slot(nbr_old, i, k)]
-                        nbr_new.shear[slot] = xi_t
-                    count += 1
+        ci = cell_coords(grid, xi)
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    cell = cell_index(grid, ci[0] + dx, ci[1] + dy, ci[2] + dz)
+                    for s in range(grid.cell_start[cell], grid.cell_start[cell + 1]):
+                        j = grid.sorted_ids[s]
+                        if j != i and (half == 0 or j > i):
+                            d = wp.length(x[j] - xi)
+                            if d < ri + radius[j] + skin:
+                                if count < nbr_new.capacity:
+                                    slot = nbr_slot(nbr_new, i, count)
+                                    nbr_new.index[slot] = j
+                                    xi_t = wp.vec3(0.0)
+                                    for k in range(n_old):
+                                        if nbr_old.index[nbr_slot(nbr_old, i, k)] == j:
+                                            xi_t = nbr_old.shear[nbr_slot(nbr_old, i, k)]
+                                    nbr_new.shear[slot] = xi_t
+                                count += 1
         if count > nbr_new.capacity:
             wp.atomic_max(overflow, 0, count)
             count = nbr_new.capacity

@@ -20,6 +20,7 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
+from .broadphase import CellGrid
 from .errors import ConfigError, check_range
 from .laws.bond import BondParams, make_bond_params
 from .model import Model, State
@@ -38,7 +39,7 @@ def _empty_list(n, capacity, device, slot_major=False):
 class Contacts:
     """Neighbour list with skin, per-contact tangential history, wall history."""
 
-    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dim: int = 128, wall_skin=None,
+    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dims=None, wall_skin=None,
                  slot_major: bool = False):
         d = model.device
         n = model.particle_count
@@ -48,7 +49,7 @@ class Contacts:
         self.skin = float(skin)
         """Verlet skin [m]."""
         self.query_radius = 2.0 * model.radius_max + self.skin
-        """Search radius of the hash grid [m]."""
+        """Search radius of the neighbour grid [m]."""
         self.list = self.empty_list(capacity)
         self.spare = self.empty_list(capacity)
         self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
@@ -67,7 +68,8 @@ class Contacts:
         """1 after a build inside a captured graph overflowed: the graph's remaining steps do nothing."""
         self.rebuilds_dev = wp.zeros(1, dtype=int, device=d)
         """Builds done inside captured graphs."""
-        self.grid = wp.HashGrid(grid_dim, grid_dim, grid_dim, device=d)
+        self.grid = CellGrid(n, self.query_radius, d, dims=grid_dims)
+        """Broadphase (cell = query radius); built from fixed buffers, so a rebuild inside a graph allocates nothing."""
         self._rebuilds_host = 0
         self.grow_count = 0
         self.half = 0
@@ -310,13 +312,13 @@ class Solver:
         """Rebuild the neighbour list now (grows capacity on overflow)."""
         m = self.model
         d = m.device
-        c.grid.build(state.x, c.query_radius)
+        c.grid.build(state.x)
         while True:
             c.overflow.zero_()
             if c.spare.capacity != c.list.capacity and c.spare.capacity < c.list.capacity:
                 c.spare = c.empty_list(c.list.capacity)
             wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
-                      inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
+                      inputs=[c.grid.data, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
                               c.overflow, c.x_ref, self.half, m.particle_count, self.chunk], device=d)
             need = int(c.overflow.numpy()[0])
             if need == 0:
@@ -359,10 +361,19 @@ class Solver:
             if g is None or (rest and g_rest is None):
                 return self.advance(state, contacts, bonds, steps)
             self._steps_dev.zero_()
-            for _ in range(reps):
-                wp.capture_launch(g)
-            if rest:
-                wp.capture_launch(g_rest)
+            try:
+                for _ in range(reps):
+                    wp.capture_launch(g)
+                if rest:
+                    wp.capture_launch(g_rest)
+            except RuntimeError as e:  # the driver would not instantiate the graph (first launch): nothing of it ran
+                warnings.warn(f"dem_warp: graph launch failed on {self.model.device} ({e}); "
+                              "stepping without graphs (Solver.graph = False)", RuntimeWarning, stacklevel=2)
+                self.graph = False
+                self._graphs.clear()
+                done = int(self._steps_dev.numpy()[0])
+                state.step_count += done
+                return self.advance(state, contacts, bonds, steps - done)
             if int(contacts.halt.numpy()[0]) == 0:
                 state.step_count += steps
                 return
@@ -403,10 +414,10 @@ class Solver:
         m = self.model
         d = m.device
         n = m.particle_count
-        c.grid.build(state.x, c.query_radius)
+        c.grid.build(state.x)
         c.overflow.zero_()
         wp.launch(K.build_neighbors_kernel, dim=self._dim(n),
-                  inputs=[c.grid.id, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
+                  inputs=[c.grid.data, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
                           c.overflow, c.x_ref, self.half, n, self.chunk], device=d)
         wp.launch(K.rebuild_done_kernel, dim=1, inputs=[c.overflow, c.halt, c.rebuilds_dev], device=d)
         wp.launch(K.copy_list_kernel, dim=self._dim(n), inputs=[c.spare, c.list, c.halt, n, self.chunk], device=d)

@@ -155,3 +155,32 @@ def test_failed_capture_falls_back_to_steps(device, monkeypatch):
             solver.advance(state, c, bonds, 40)
         out[graph] = snapshot(model, state, c)
     assert_same(out[False], out[True], device)
+
+
+def test_graph_that_fails_to_instantiate_falls_back_to_steps(device, monkeypatch):
+    """CUDA instantiates a captured graph at its first launch; a driver that refuses
+    (wp_cuda_graph_create_exec: invalid argument) must not crash advance():
+    it warns, counts the steps already done and steps the rest."""
+    import warp as wp
+    real = wp.capture_launch
+    calls = {"n": 0}
+
+    def flaky(graph, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:  # after two blocks ran: the next graph will not instantiate
+            raise RuntimeError("Graph creation error: invalid argument")
+        return real(graph, *a, **k)
+
+    out = {}
+    for graph in (False, True):
+        model, state, solver, c, bonds = scene(device, 0, graph, 2.0 * R * 0.9995)
+        if graph:
+            monkeypatch.setattr(wp, "capture_launch", flaky)
+            with pytest.warns(RuntimeWarning, match="graph launch failed"):
+                solver.advance(state, c, bonds, 75)  # 3 graphs of 20 + a remainder of 15
+            assert solver.graph is False and calls["n"] == 3
+        else:
+            solver.advance(state, c, bonds, 75)
+        out[graph] = snapshot(model, state, c)
+    assert out[True]["steps"] == 75
+    assert_same(out[False], out[True], device)
