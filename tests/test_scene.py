@@ -47,7 +47,7 @@ def test_study_step_is_checked_against_the_bond_bound():
     with pytest.raises(ConfigError, match="time.dt") as e:
         check_bond_step(cfg)
     assert "3.54e-05" in str(e.value)
-    check_bond_step(load_scene(ROOT / "scenes" / "study.toml"))  # 3.0e-5 s passes
+    check_bond_step(load_scene(ROOT / "scenes" / "study.toml"))  # the shipped 2.2e-5 s passes
 
 
 def test_scenes_load_with_units_and_overrides():
@@ -237,3 +237,33 @@ def test_sweep_through_an_executor_is_resumable(tiny_prepared, tmp_path):
     with ThreadPoolExecutor(max_workers=1) as ex:
         run_sweep(c, "cpu", factors=["frequency"], executor=ex, log=lambda m: None)
     assert [o.stat().st_mtime_ns for o in outs] == stamps  # complete runs are skipped
+
+
+def test_prepare_keeps_the_bed_when_the_formed_bonds_refuse_dt(tmp_path):
+    """The exact bond check (z_max bonds on one particle) can only follow
+    settling; a dt it refuses must not throw the settled bed away: prepare
+    saves the 0-moment state, records the bound, then raises naming the file.
+    Bond stiffness chosen so the early check (z = 6) passes with 10 % margin:
+    bound ~ 1/sqrt(S z), so any particle with z >= 8 bonds gives
+    bound(z) = 1.1 dt sqrt(6/z) < dt."""
+    from dem_warp.factory import check_bond_step
+    from dem_warp.solver import bond_params, bond_time_step_bound
+    cfg = tiny(tmp_path)
+    b = cfg.soil.bonds
+    rho = cfg.materials[cfg.soil.material].density
+    m = rho * 4.0 / 3.0 * np.pi * cfg.soil.radius ** 3
+    bound6 = bond_time_step_bound(bond_params(b.normal_stiffness, b.shear_stiffness, 1e7, 1e7, b.radius), m,
+                                  cfg.soil.radius, 6)
+    scale = (bound6 / (1.1 * cfg.dt)) ** 2
+    cfg = tiny(tmp_path, ["soil.bonds.contact_radius_factor=1.19",  # bonds up to 2.38 R: more per particle
+                          f"soil.bonds.normal_stiffness={b.normal_stiffness * scale}",
+                          f"soil.bonds.shear_stiffness={b.shear_stiffness * scale}"])
+    check_bond_step(cfg)  # passes before settling
+    with pytest.raises(ConfigError, match="time.dt") as e:
+        prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    path = prepared_path(cfg)
+    assert str(path) in str(e.value) and "saved" in str(e.value)
+    arrays, attrs = checkpoint.load(path)
+    assert attrs["max_bonds_per_particle"] >= 8
+    assert attrs["bond_dt_bound"] < cfg.dt
+    assert attrs["bond_count"] == len(arrays["bond_pairs"]) > 0
