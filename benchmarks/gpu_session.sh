@@ -8,6 +8,7 @@
 # b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
 # check: CUDA tests (broadphase + graphs first), 1M bench graphs off/on, quickstart on cuda:0 from the
 #        carried CPU 0-moment state (carry "prepared"), < 8 min
+# check2: CUDA tests of graphs and broadphase (cold compile included), quickstart without sensor on cuda:0
 # design: the study's single-factor design at full scale (13 runs, probes), tarred into $OUT/design.tar
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -63,6 +64,11 @@ case "${1:-all}" in
        timeout 200 python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_neighbors_validation.py tests/test_laws.py \
          tests/test_impact.py tests/test_walls_rolling.py tests/test_bonds.py tests/test_scene.py 2>&1 \
          | tee "$OUT/tests_cuda.log" | tail -6 ;;
+  check2)  # the CUDA graph tests with room for the cold compile; the quickstart without the sensor
+       timeout "${T_TESTS:-150}" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_broadphase.py tests/test_graph.py 2>&1 \
+         | tee "$OUT/tests_graph_cuda.log" | tail -4
+       ( time timeout 60 python3 -m dem_warp.cli run scenes/quickstart.toml --device cuda:0 --no-progress \
+           --set sensor.enabled=false --out "$OUT/quick_cuda_nosensor.nc" ) 2>&1 | filt | tee "$OUT/quick_cuda_nosensor.log" | tail -3 ;;
   design)  # $DESIGN_SET: overrides (e.g. the dt); $DESIGN_T: time cap [s]
        ( time timeout "${DESIGN_T:-480}" python3 -m dem_warp.cli sweep scenes/study.toml --device cuda:0 --no-progress \
            --resume ${DESIGN_SET:-} ) 2>&1 | filt | tee "$OUT/design.log" | tail -40
