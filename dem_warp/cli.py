@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .errors import ConfigError
+from .errors import ConfigError, OutputError
 
 
 def _scene_args(p):
@@ -25,11 +25,15 @@ def _scene_args(p):
 
 
 def _device(name):
+    """The warp device to use; a name that is not a device here is a one-line error naming those that are."""
     import warp as wp
     wp.init()
-    if name:
-        return name
-    return "cuda:0" if wp.is_cuda_available() else "cpu"
+    if not name:
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    names = [d.alias for d in wp.get_devices()]
+    if name not in names:
+        raise ConfigError("--device", name, f"no such device on this machine; devices here: {', '.join(names)}")
+    return name
 
 
 def main(argv=None):
@@ -44,7 +48,8 @@ def main(argv=None):
     p = sub.add_parser("run", help="one vibration run")
     _scene_args(p)
     p.add_argument("--out", default=None, help="output netCDF file")
-    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint (a complete run: nothing to do)")
+    p.add_argument("--force", action="store_true", help="recompute even if the output holds a complete run")
     p = sub.add_parser("sweep", help="the single-factor design, resumable")
     _scene_args(p)
     p.add_argument("--factors", nargs="+", default=["amplitude", "frequency", "depth"])
@@ -66,6 +71,9 @@ def main(argv=None):
     except ConfigError as e:
         print(f"dem-warp: error: {e}", file=sys.stderr)
         return 2
+    except OutputError as e:
+        print(f"dem-warp: error: {e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 
@@ -74,7 +82,7 @@ def _dispatch(a):
     from .scene import load_scene
     if a.cmd == "geometry":
         from .scenebuild import write_geometry
-        cfg = load_scene(a.scene)
+        cfg = load_scene(a.scene, check_files=False)  # it writes them
         folder = write_geometry(cfg, a.out)
         print(f"wrote STL files to {folder}")
         return 0
@@ -86,7 +94,7 @@ def _dispatch(a):
     if a.cmd == "run":
         from .runner import Run
         cfg = load_scene(a.scene, a.overrides)
-        Run(cfg, _device(a.device), out=a.out, progress=not a.no_progress).execute(resume=a.resume)
+        Run(cfg, _device(a.device), out=a.out, progress=not a.no_progress).execute(resume=a.resume, force=a.force)
         return 0
     if a.cmd == "sweep":
         from .sweep import run_sweep

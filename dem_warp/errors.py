@@ -9,6 +9,10 @@ class ConfigError(ValueError):
         super().__init__(f"{key} = {value!r} is not allowed: {allowed}")
 
 
+class OutputError(RuntimeError):
+    """An output file that must not be written (complete, locked, or not writable); the message says what to do."""
+
+
 def check_range(key, value, lo=None, hi=None, *, lo_open=False, hi_open=False):
     """Raise :class:`ConfigError` unless lo <= value <= hi (open ends optional)."""
     try:

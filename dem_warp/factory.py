@@ -141,6 +141,11 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
                           progress=progress)
     log(f"prepare: settled for {state.t:.3f} s ({steps} steps), rms speed {v_rms:.2e} m/s")
+    settled = bool(v_rms < cfg.prepare.velocity_threshold)
+    if not settled:
+        log(f"prepare: warning: the bed did not come to rest within prepare.settle_time = {cfg.prepare.settle_time:g} s: "
+            f"rms speed {v_rms:.3g} m/s > prepare.velocity_threshold = {cfg.prepare.velocity_threshold:.3g} m/s "
+            "(recorded in the file as settled = 0; raise settle_time for a bed at rest)")
     # strike off above the fill height
     xs = state.x.numpy().astype(np.float64)
     keep = xs[:, 2] + radius <= cfg.fill_height
@@ -176,7 +181,8 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
                            "bond_count": nb, "packing_fraction": phi, "surface_height": top,
                            "device": str(device), "wall_seconds": time.perf_counter() - t_wall,
                            "wall_names": ",".join(w.name for w in model.walls),
-                           "bond_dt_bound": bound, "max_bonds_per_particle": z_max})
+                           "bond_dt_bound": bound, "max_bonds_per_particle": z_max,
+                           "settled": int(settled), "settle_rms_speed": v_rms})
     log(f"prepare: wrote {path} ({time.perf_counter() - t_wall:.1f} s); bond stability bound {bound:.4g} s "
         f"(at most {z_max} bonds on a particle), dt {cfg.dt:.4g} s")
     if cfg.dt > bound:  # checked after saving: the settled bed is kept, the run refuses this dt

@@ -46,6 +46,7 @@ import xarray as xr
 
 from . import __version__, checkpoint
 from . import kernels as K
+from .errors import OutputError
 from .factory import build_model, prepare, prepared_path
 from .scene import SceneConfig, load_scene
 from .scenebuild import cylinder_distance_x
@@ -67,6 +68,78 @@ def default_output(cfg: SceneConfig) -> Path:
 
 class _Stop(Exception):
     pass
+
+
+def is_complete(path) -> bool:
+    """True when ``path`` is a run file whose attribute ``complete`` is 1 (False if absent or unreadable)."""
+    path = Path(path)
+    if not path.exists():
+        return False
+    try:
+        with xr.open_dataset(path) as ds:
+            return int(ds.attrs.get("complete", 0)) == 1
+    except (OSError, ValueError):
+        return False
+
+
+def check_writable(path):
+    """Create the output folder and make sure a file can be written there, before any computing."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.parent / f".{path.name}.{os.getpid()}.probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"cannot write to {path.parent} ({e.strerror or e}); choose another --out or output.dir") from None
+
+
+class RunLock:
+    """Exclusive lock ``RUN.nc.lock`` (holding the pid) while a run writes ``RUN.nc``.
+
+    A lock whose process no longer exists (a run killed with -9) is stale
+    and taken over; a live one makes the second run refuse at its start.
+    """
+
+    def __init__(self, out):
+        self.path = Path(str(out) + ".lock")
+        self.held = False
+
+    def __enter__(self):
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                except (OSError, ValueError):
+                    pid = 0
+                if pid > 0 and _alive(pid) and pid != os.getpid():
+                    raise OutputError(f"another run (pid {pid}) is writing {str(self.path)[:-5]}; wait for it to finish, "
+                                      f"or remove {self.path} if no such run exists") from None
+                self.path.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            self.held = True
+            return self
+        raise OutputError(f"could not take the lock {self.path}; remove it if no run is writing")
+
+    def __exit__(self, *exc):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
+        return False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 class Run:
@@ -225,7 +298,26 @@ class Run:
         return p, st, board_force
 
     # ------------------------------------------------------------------ main loop
-    def execute(self, resume=False) -> Path:
+    def execute(self, resume=False, force=False) -> Path:
+        """Run (or continue, with ``resume``) and return the output path.
+
+        A complete output file is never replaced by accident: with ``resume``
+        the run returns it untouched; otherwise it refuses (OutputError)
+        unless ``force``.  A lock file beside the output keeps a second
+        process from writing the same run.
+        """
+        if is_complete(self.out):
+            if resume:
+                self.log(f"run: {self.out} is already complete; nothing to do")
+                return self.out
+            if not force:
+                raise OutputError(f"{self.out} holds a complete run; pass --force (force=True) to recompute it, "
+                                  "or write elsewhere with --out")
+        check_writable(self.out)
+        with RunLock(self.out):
+            return self._execute(resume)
+
+    def _execute(self, resume) -> Path:
         cfg = self.cfg
         t_wall0 = time.perf_counter()
         self.t_io = 0.0  # [s] writing checkpoints and output

@@ -292,7 +292,7 @@ def _strip_optional(t):
     return t
 
 
-def from_dict(raw: dict, source: str = "") -> SceneConfig:
+def from_dict(raw: dict, source: str = "", *, check_files: bool = True) -> SceneConfig:
     raw = dict(raw)
     known = {f.name for f in dataclasses.fields(SceneConfig)} - {"source"}
     for k in raw:
@@ -349,12 +349,13 @@ def from_dict(raw: dict, source: str = "") -> SceneConfig:
     cfg = SceneConfig(name=str(raw.get("name", "scene")), materials=mats, interactions=tuple(inter),
                       description=str(raw.get("description", "")),
                       gravity=tuple(float(g) for g in raw.get("gravity", (0.0, 0.0, -9.81))), source=str(source), **kw)
-    validate(cfg)
+    validate(cfg, check_files=check_files)
     return cfg
 
 
-def load_scene(path, overrides=()) -> SceneConfig:
-    """Read a scene TOML file, apply ``key=value`` overrides, validate."""
+def load_scene(path, overrides=(), *, check_files: bool = True) -> SceneConfig:
+    """Read a scene TOML file, apply ``key=value`` overrides, validate
+    (``check_files``: also that the geometry files it names exist)."""
     path = Path(path)
     if not path.exists():
         raise ConfigError("scene", str(path), "an existing TOML file")
@@ -370,7 +371,7 @@ def load_scene(path, overrides=()) -> SceneConfig:
     raw.setdefault("name", path.stem)
     for o in overrides:
         apply_override(raw, o)
-    return from_dict(raw, source=str(path))
+    return from_dict(raw, source=str(path), check_files=check_files)
 
 
 def apply_override(raw: dict, text: str):
@@ -398,7 +399,28 @@ def apply_override(raw: dict, text: str):
 # --------------------------------------------------------------------------- validation
 
 
-def validate(c: SceneConfig):
+GEOMETRY_FILES = ("floor", "wall_x_min", "wall_x_max", "wall_y_min", "wall_y_max", "board", "sensor")
+"""The STL files a bin.stl_dir holds (dem-warp geometry writes them all)."""
+
+
+def _check_geometry_paths(c: SceneConfig):
+    """A geometry path that is set must exist: never a silent fall-back to built-in shapes."""
+    base = c.base_dir()
+    if c.bin.stl_dir:
+        folder = base / c.bin.stl_dir
+        if not folder.is_dir():
+            raise ConfigError("bin.stl_dir", c.bin.stl_dir, f"folder {folder} not found (paths are relative to the scene "
+                              "file); write it with `dem-warp geometry SCENE`, or set bin.stl_dir = '' for built-in shapes")
+        missing = [n + ".stl" for n in GEOMETRY_FILES if not (folder / f"{n}.stl").is_file()
+                   and not (n == "board" and c.board.stl)]
+        if missing:
+            raise ConfigError("bin.stl_dir", c.bin.stl_dir, f"{folder} lacks {', '.join(missing)}; "
+                              "`dem-warp geometry SCENE --out DIR` writes the built-in ones to copy from")
+    if c.board.stl and not (base / c.board.stl).is_file():
+        raise ConfigError("board.stl", c.board.stl, f"file {base / c.board.stl} not found (paths are relative to the scene file)")
+
+
+def validate(c: SceneConfig, *, check_files: bool = True):
     """Check every value and the geometry; raises ConfigError naming the key."""
     for i, s in enumerate(c.bin.size):
         check_range(f"bin.size[{i}]", s, 0.0, lo_open=True)
@@ -437,6 +459,8 @@ def validate(c: SceneConfig):
         raise ConfigError("soil.depth", s.depth, f"must exceed half the board height ({0.5 * bd.size[2]:.4g} m): the board must be buried")
     if 0.5 * bd.size[1] > 0.5 * c.bin.size[1] - 2 * s.radius:
         raise ConfigError("board.size[1]", bd.size[1], "narrower than the bin by more than two particle diameters")
+    if check_files:
+        _check_geometry_paths(c)
     t = c.time
     if t.dt == 0:
         check_range("time.rayleigh_fraction", t.rayleigh_fraction, 0.0, 1.0, lo_open=True)

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import sys
 
-import xarray as xr
 
-from .runner import Run, default_output, run_name
+from .runner import Run, default_output, is_complete, run_name
 from .scene import SceneConfig
 
 FACTORS = {"amplitude": "board.amplitude", "frequency": "board.frequency", "depth": "soil.depth"}
@@ -42,14 +41,6 @@ def design_runs(cfg: SceneConfig, factors=("amplitude", "frequency", "depth"), d
     return runs
 
 
-def _complete(path) -> bool:
-    try:
-        with xr.open_dataset(path) as ds:
-            return int(ds.attrs.get("complete", 0)) == 1
-    except (OSError, ValueError):
-        return False
-
-
 def _run_task(scene_dict, source, overrides, device, resume):
     """One sweep task: (scene, overrides) -> output path.  Picklable, so an
     executor (concurrent.futures, or dask.distributed's ``client.get_executor()``)
@@ -74,7 +65,7 @@ def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "d
             c = cfg.with_overrides(ov)
             out = default_output(c)
             outs.append(out)
-            if out.exists() and _complete(out):
+            if out.exists() and is_complete(out):
                 continue
             futures.append(executor.submit(_run_task, raw, cfg.source, ov, device, resume))
         for f in futures:
@@ -87,7 +78,7 @@ def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "d
         if dry_run:
             print(f"{i + 1:3d}/{len(runs)} {run_name(c)} -> {out}")
             continue
-        if out.exists() and _complete(out):
+        if out.exists() and is_complete(out):
             log(f"sweep: {i + 1}/{len(runs)} {run_name(c)} complete, skipped")
             continue
         log(f"sweep: {i + 1}/{len(runs)} {run_name(c)}")

@@ -20,6 +20,24 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = [Path(f) for f in files]
+    kept = []
+    for f in files:
+        try:
+            with xr.open_dataset(f) as ds:
+                done = int(ds.attrs.get("complete", 0)), int(ds.attrs.get("samples_written", 0)), ds.sizes.get("time", 0)
+        except (OSError, ValueError) as e:
+            log(f"analyze: warning: skipped {f}: not a readable run file ({e})")
+            continue
+        if done[0] != 1:
+            log(f"analyze: warning: skipped {f}: incomplete run ({done[1]} of {done[2]} samples written; "
+                "finish it with `dem-warp run ... --resume`)")
+            continue
+        kept.append(f)
+    if not kept:
+        from ..errors import ConfigError
+        raise ConfigError("RUNS", f"{len(files)} file(s)", "none is a complete run file; finish a run with "
+                          "`dem-warp run ... --resume` first")
+    files = kept
     runs = open_runs(files)
     peaks = peak_pressure(runs.pressure, runs.frequency, cycles=cycles).compute()
     peaks = peaks.assign_coords(amplitude=runs.amplitude, frequency=runs.frequency, soil_depth=runs.soil_depth)

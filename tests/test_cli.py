@@ -1,0 +1,140 @@
+"""Results are never lost or silently replaced; faults are one-line messages (issue 10).
+
+The output-protection checks come before any computing, so these tests need
+no simulation: a complete run file is a small synthetic dataset at the
+output path.  The CLI cases run ``dem-warp`` as a subprocess and assert its
+exit code and message.
+"""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dem_warp.analysis.synthetic import synthetic_run
+from dem_warp.errors import ConfigError, OutputError
+from dem_warp.runner import Run, RunLock, is_complete
+from dem_warp.scene import load_scene
+from scenes import QUICKSTART, ROOT, tiny
+
+
+def cli(*args, cwd=None):
+    r = subprocess.run([sys.executable, "-m", "dem_warp.cli", *args], capture_output=True, text=True, cwd=cwd or ROOT,
+                       timeout=300)
+    return r.returncode, r.stdout, r.stderr
+
+
+def complete_file(path, value=1):
+    ds = synthetic_run()
+    ds.attrs["complete"] = value
+    ds.attrs["samples_written"] = ds.sizes["time"] if value else 100
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(path)
+    return path
+
+
+def test_complete_run_is_never_overwritten(tmp_path):
+    out = complete_file(tmp_path / "runs" / "done.nc")
+    before = out.read_bytes()
+    run = Run(tiny(tmp_path), "cpu", out=out, progress=False, log=lambda m: None)
+    with pytest.raises(OutputError, match="complete run") as e:
+        run.execute()
+    assert str(out) in str(e.value) and "--force" in str(e.value)
+    msgs = []
+    run.log = msgs.append
+    assert run.execute(resume=True) == out  # resume on a complete run: nothing to do, and it says so
+    assert any("already complete" in m for m in msgs)
+    assert out.read_bytes() == before and is_complete(out)
+    assert not (tmp_path / "prepared").exists()  # nothing was computed
+
+
+def test_cli_refuses_a_complete_output_with_one_line(tmp_path):
+    out = complete_file(tmp_path / "done.nc")
+    rc, _, err = cli("run", str(QUICKSTART), "--device", "cpu", "--out", str(out), "--no-progress")
+    assert rc == 2
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("dem-warp: error:") and str(out) in last and "--force" in last
+    assert "Traceback" not in err
+
+
+def test_second_writer_refuses_while_the_first_holds_the_lock(tmp_path):
+    out = tmp_path / "r.nc"
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (tmp_path / "r.nc.lock").write_text(str(holder.pid))
+        run = Run(tiny(tmp_path), "cpu", out=out, progress=False, log=lambda m: None)
+        with pytest.raises(OutputError, match=f"pid {holder.pid}"):
+            run.execute()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder is gone: its lock is stale and is taken over, then released
+    with RunLock(out) as lock:
+        assert lock.path.read_text() == str(os.getpid())
+    assert not lock.path.exists()
+
+
+def test_unwritable_output_folder_is_found_before_computing(tmp_path):
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    run = Run(tiny(tmp_path), "cpu", out=blocker / "r.nc", progress=False, log=lambda m: None)
+    with pytest.raises(OutputError, match="cannot write"):
+        run.execute()
+    assert not (tmp_path / "prepared").exists()
+
+
+@pytest.mark.parametrize("override,key", [("bin.stl_dir='no/such/dir'", "bin.stl_dir"),
+                                          ("board.stl='no_board.stl'", "board.stl")])
+def test_missing_geometry_is_a_validation_error(override, key):
+    with pytest.raises(ConfigError) as e:
+        load_scene(QUICKSTART, [override])
+    assert e.value.key == key and "not found" in str(e.value)
+
+
+def test_geometry_folder_lacking_a_file_is_named(tmp_path):
+    import shutil
+    src = ROOT / "scenes" / "geometry" / "quickstart"
+    shutil.copytree(src, tmp_path / "geo")
+    (tmp_path / "geo" / "sensor.stl").unlink()
+    with pytest.raises(ConfigError, match="sensor.stl"):
+        load_scene(QUICKSTART, [f"bin.stl_dir='{tmp_path / 'geo'}'"])
+
+
+def test_unknown_device_is_one_line_naming_the_devices():
+    rc, _, err = cli("run", str(QUICKSTART), "--device", "cuda:7", "--no-progress")
+    assert rc == 2
+    last = err.strip().splitlines()[-1]
+    assert "--device" in last and "cuda:7" in last and "devices here: cpu" in last
+    assert "Traceback" not in err
+
+
+def test_analyze_skips_an_incomplete_run_and_names_it(tmp_path):
+    from dem_warp.analysis.report import analyze_runs
+    good = []
+    for a in (0.005, 0.01):
+        ds = synthetic_run(amplitude=a, distances=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5))
+        ds.attrs["samples_written"] = ds.sizes["time"]
+        good.append(tmp_path / f"A{a}.nc")
+        ds.to_netcdf(good[-1])
+    bad = complete_file(tmp_path / "partial.nc", value=0)
+    msgs = []
+    analyze_runs(good + [bad], tmp_path / "report", log=msgs.append)
+    warn = [m for m in msgs if "skipped" in m]
+    assert len(warn) == 1 and str(bad) in warn[0] and "100 of 1000 samples" in warn[0]
+    import pandas as pd
+    tab = pd.read_csv(tmp_path / "report" / "peak_pressure.csv")
+    assert len(tab.run.unique()) == 2
+
+
+def test_prepare_that_times_out_moving_says_so_and_records_it(tmp_path):
+    from dem_warp import checkpoint
+    from dem_warp.factory import prepare
+    cfg = tiny(tmp_path, ["prepare.settle_time=0.005"])  # 5 ms: the fill is still falling
+    msgs = []
+    path = prepare(cfg, "cpu", progress=False, log=msgs.append)
+    warn = [m for m in msgs if "did not come to rest" in m]
+    assert len(warn) == 1 and "velocity_threshold" in warn[0] and "settle_time" in warn[0]
+    _, attrs = checkpoint.load(path)
+    assert attrs["settled"] == 0 and attrs["settle_rms_speed"] > cfg.prepare.velocity_threshold
+    assert np.isfinite(attrs["settle_rms_speed"])
