@@ -63,10 +63,8 @@ def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time
 
 
 def _progress(total, desc, enabled):
-    if not enabled:
-        return None
-    from tqdm.auto import tqdm
-    return tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True, disable=None, file=sys.stderr)
+    from .progress import progress
+    return progress(total, desc, enabled=enabled)
 
 
 def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle"):

@@ -353,11 +353,8 @@ class Run:
         dt = cfg.dt
         state, solver, contacts, bonds = self.state, self.solver, self.contacts, self.bonds
         samples_per_ckpt = max(1, int(round(cfg.time.checkpoint_interval * self.fs)))
-        bar = None
-        if self.progress:
-            from tqdm.auto import tqdm
-            bar = tqdm(total=self.steps_total, initial=state.step_count, desc=run_name(cfg), unit="step",
-                       dynamic_ncols=True, disable=None, file=sys.stderr)
+        from .progress import progress
+        bar = progress(self.steps_total, run_name(cfg), initial=state.step_count, enabled=self.progress)
         stop = {"flag": False}
 
         def _sigterm(signum, frame):

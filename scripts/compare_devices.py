@@ -2,14 +2,15 @@
 
     python scripts/compare_devices.py CPU.nc CUDA.nc --spread CPU_PERTURBED.nc [...]
 
-A granular bed is chaotic: rounding differences (another device, another
-summation order) grow until two runs differ like two realisations.  The
-yardstick is therefore the spread of runs of the same device whose input
-differs at rounding level (the board frequency by 1e-6): a difference
-between devices within that spread (x1.5, for a spread from few runs) is
-what chaos explains; one beyond it is a bug.  Prints one row per quantity
-(peak pressure per channel by the study's definition, intact bonds, peak
-board force) and exits 1 if any row is outside.
+A granular bed is chaotic while unbonded (the sensor's relaxation):
+rounding differences (another device, another summation order) grow until
+two runs differ like two realisations.  The yardstick is therefore the
+scatter of runs of the ref's device from beds perturbed at rounding level
+(scripts/perturbed_bed.py: each coordinate moved by one float32 ulp): the
+other device passes where |other - mean| <= 3 x the standard deviation of
+those runs (ref included); beyond that is more than rounding explains.
+Prints one row per quantity (peak pressure per channel by the study's
+definition, intact bonds, peak board force) and exits 1 if any row fails.
 """
 import argparse
 import sys
@@ -35,21 +36,22 @@ def main(argv=None):
     ap.add_argument("ref")
     ap.add_argument("other")
     ap.add_argument("--spread", nargs="+", required=True, help="runs of the ref's device with a rounding-level perturbation")
-    ap.add_argument("--factor", type=float, default=1.5)
+    ap.add_argument("--sigmas", type=float, default=3.0)
     a = ap.parse_args(argv)
     ref, dev_r = quantities(a.ref)
     oth, dev_o = quantities(a.other)
     spr = [quantities(p)[0] for p in a.spread]
     bad = 0
-    print(f"| quantity | {dev_r} | {dev_o} | difference | spread of {len(spr) + 1} {dev_r} runs | within |")
-    print("|---|---|---|---|---|---|")
+    print(f"| quantity | {dev_r}: mean +- std of {len(spr) + 1} runs | {dev_o} | (other - mean) / std | within {a.sigmas:g} std |")
+    print("|---|---|---|---|---|")
     for k, v in ref.items():
         vals = np.array([v] + [s[k] for s in spr])
-        spread = float(vals.max() - vals.min())
-        diff = abs(oth[k] - v)
-        ok = diff <= a.factor * spread or (diff == 0.0) or (np.isnan(diff) and np.isnan(spread))
+        m, sd = float(vals.mean()), float(vals.std(ddof=1))
+        diff = oth[k] - m
+        z = diff / sd if sd > 0 else (0.0 if diff == 0 else np.inf)
+        ok = abs(z) <= a.sigmas
         bad += not ok
-        print(f"| {k} | {v:.4g} | {oth[k]:.4g} | {diff:.3g} | {spread:.3g} | {'yes' if ok else 'NO'} |")
+        print(f"| {k} | {m:.4g} +- {sd:.2g} | {oth[k]:.4g} | {z:+.2f} | {'yes' if ok else 'NO'} |")
     return 1 if bad else 0
 
 

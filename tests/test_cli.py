@@ -138,3 +138,34 @@ def test_prepare_that_times_out_moving_says_so_and_records_it(tmp_path):
     _, attrs = checkpoint.load(path)
     assert attrs["settled"] == 0 and attrs["settle_rms_speed"] > cfg.prepare.velocity_threshold
     assert np.isfinite(attrs["settle_rms_speed"])
+
+
+def test_progress_without_a_terminal_is_log_lines():
+    """Not on a terminal: one line every `every` seconds with done/total, rate and ETA."""
+    import io
+    from dem_warp.progress import LogProgress
+    clock = iter(np.arange(0.0, 100.0, 1.0))  # 1 s of wall time a call
+    buf = io.StringIO()
+    p = LogProgress(1000, "run", every=10.0, file=buf, clock=lambda: next(clock))
+    for _ in range(50):
+        p.update(10)  # 10 steps a second of wall time
+        p.set_postfix(t="0.1s")
+    p.close()
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 5 + 1  # every 10 s over 50 s, and the closing line
+    assert lines[0].startswith("run: 100/1000 steps (10 %), 10 steps/s, ETA 1m30s t=0.1s")
+
+
+def test_cli_run_not_on_a_terminal_logs_progress(tmp_path):
+    """The tiny scene through the CLI with stderr a pipe: progress lines appear (every 0 s here)."""
+    import os as _os
+    env = dict(_os.environ, DEM_WARP_PROGRESS_EVERY="0")
+    args = ["run", str(QUICKSTART), "--device", "cpu", "--out", str(tmp_path / "r.nc")]
+    for o in __import__("scenes").TINY + [f"output.dir='{tmp_path}/runs'", f"output.prepared_dir='{tmp_path}/prepared'",
+                                          "time.duration=0.05", "output.snapshot_cycle=-1"]:
+        args += ["--set", o]
+    r = subprocess.run([sys.executable, "-m", "dem_warp.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                       env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    prog = [ln for ln in r.stderr.splitlines() if " steps (" in ln and "ETA" in ln]
+    assert any(ln.startswith("settle:") for ln in prog) and any("quickstart_" in ln for ln in prog)

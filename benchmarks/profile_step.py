@@ -1,0 +1,79 @@
+"""Time per kernel of one step of the bench bed (benchmarks/bench_bed.py's build), with the byte model beside it.
+
+    python benchmarks/profile_step.py --device cuda:0 --n 1000000 --bonds
+    python benchmarks/profile_step.py --device cpu --n 25000 --bonds
+
+Steps run eagerly (Solver.step, graphs off) so each kernel is its own
+launch.  On CUDA the times come from Warp's activity timing
+(wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)); on the CPU, where a launch
+is synchronous, from the wall time of each launch.  Prints one row per
+kernel: ms per step, share of the step, and -- for the kernels the model in
+benchmarks/NOTES.md covers -- the modelled bytes per particle-step and the
+bandwidth that implies (the model is of the CUDA layout: full list, gather; the CPU runs the half list).
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import time
+
+import warp as wp
+
+from bench_bed import build
+
+# bytes per particle-step if every access went to DRAM (benchmarks/NOTES.md); None: not modelled
+MODEL = {"force_kernel": (1000, 810), "bond_kernel": (570, 0), "integrate_kernel": (176, 176)}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--n", type=int, default=25000)
+    ap.add_argument("--bonds", action="store_true")
+    ap.add_argument("--steps", type=int, default=100)
+    a = ap.parse_args()
+    wp.init()
+    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False)
+    for _ in range(20):
+        solver.step(state, contacts, bl)
+    wp.synchronize_device(a.device)
+    dev = wp.get_device(a.device)
+    per = collections.defaultdict(float)
+    t0 = time.perf_counter()
+    if dev.is_cuda:
+        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+        for _ in range(a.steps):
+            solver.step(state, contacts, bl)
+        wp.synchronize_device(a.device)
+        for r in wp.timing_end():
+            per[r.name.split("_cuda_kernel")[0].split("(")[0]] += r.elapsed  # ms
+    else:
+        real = wp.launch
+
+        def timed(kernel, *args, **kw):
+            s = time.perf_counter()
+            out = real(kernel, *args, **kw)
+            per[kernel.key] += (time.perf_counter() - s) * 1e3
+            return out
+        wp.launch = timed
+        try:
+            for _ in range(a.steps):
+                solver.step(state, contacts, bl)
+        finally:
+            wp.launch = real
+    wall = (time.perf_counter() - t0) / a.steps * 1e3
+    n = model.particle_count
+    total = sum(per.values()) / a.steps
+    print(f"# profile_step  device={a.device} ({dev.name})  particles={n}  bonds={'yes' if a.bonds else 'no'}  "
+          f"steps={a.steps}  wall {wall:.3f} ms/step, kernels {total:.3f} ms/step  rebuilds={contacts.rebuild_count}")
+    print(f"{'kernel':40s} {'ms/step':>9s} {'share':>6s} {'B/p-step':>9s} {'GB/s':>8s}")
+    for name, ms in sorted(per.items(), key=lambda kv: -kv[1]):
+        ms /= a.steps
+        key = next((k for k in MODEL if k in name), None)
+        b = MODEL[key][0 if a.bonds else 1] if key else None
+        bw = f"{b * n / (ms * 1e-3) / 1e9:8.0f}" if b else f"{'':>8s}"
+        print(f"{name[:40]:40s} {ms:9.4f} {ms / total:6.1%} {b if b else '':>9} {bw}")
+
+
+if __name__ == "__main__":
+    main()
