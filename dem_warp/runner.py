@@ -399,6 +399,11 @@ class Run:
                         if relax_steps > 0 and acc_t > 0:
                             p, _, _ = self._read_channels(acc_t)
                             rec["offset"][:] = [p[c] if self.channels[c][1] == "sensor" else 0.0 for c in range(nch)]
+                            for c in range(nch):
+                                if self.channels[c][1] == "sensor" and p[c] == 0.0:
+                                    self.log("run: warning: no particle touches the sensor's face after its relaxation "
+                                             "(static reading 0 Pa): it reads 0 until the soil closes in, and the soil "
+                                             "around a rigid inclusion may never do so (docs/stiffness.md, 'The sensor')")
                         self._zero_accumulators()
                         acc_t = 0.0
                         bonds = self._form_bonds()
