@@ -29,13 +29,15 @@ import warp as wp
 from . import checkpoint
 from .model import ModelBuilder
 from .scene import SceneConfig
-from .scenebuild import add_materials, add_walls, box_distance
+from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x
 from .solver import Bonds, Solver, bond_params
 
 
 def prepared_path(cfg: SceneConfig) -> Path:
-    """Where the 0-moment state of ``cfg``'s depth lives (output.prepared_dir, relative to the working directory)."""
-    return Path(cfg.output.prepared_dir) / f"{cfg.name}-depth{round(cfg.soil.depth * 1000):d}mm-{cfg.preparation_key()}.nc"
+    """Where the 0-moment state of ``cfg``'s depth (and sensor distance, when the sensor settles with the bed)
+    lives (output.prepared_dir, relative to the working directory)."""
+    sens = f"-L{round(cfg.sensor.distance * 1000):d}mm" if cfg.sensor_in_prepare else ""
+    return Path(cfg.output.prepared_dir) / f"{cfg.name}-depth{round(cfg.soil.depth * 1000):d}mm{sens}-{cfg.preparation_key()}.nc"
 
 
 def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
@@ -50,6 +52,8 @@ def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
     g = g + rng.uniform(-0.01 * rmax, 0.01 * rmax, g.shape)
     half = 0.5 * np.asarray(cfg.board.size)
     g = g[box_distance(g, cfg.board_center, half) > 1.05 * rmax]
+    if cfg.sensor_in_prepare:  # the sensor's volume stays free: the soil settles around it
+        g = g[cylinder_distance_x(g, cfg.sensor_center(), 0.5 * cfg.sensor.diameter, cfg.sensor.thickness) > 1.05 * rmax]
     radius = r * (1 + cfg.soil.radius_spread * rng.uniform(-1, 1, len(g))) if cfg.soil.radius_spread else np.full(len(g), r)
     return g, radius
 
@@ -131,7 +135,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     x, radius = lattice(cfg, rng)
     log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
     vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
-    model = build_model(cfg, x, radius, device, velocity=vel)
+    model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
     dt_settle = cfg.dt * cfg.prepare.dt_factor
     solver = Solver(model, dt=dt_settle)
     state = model.state()
@@ -148,7 +152,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     xs = state.x.numpy().astype(np.float64)
     keep = xs[:, 2] + radius <= cfg.fill_height
     log(f"prepare: struck off {int((~keep).sum())} particles above {cfg.fill_height:.3f} m")
-    model = build_model(cfg, xs[keep], radius[keep], device, velocity=state.v.numpy()[keep])
+    model = build_model(cfg, xs[keep], radius[keep], device, velocity=state.v.numpy()[keep], sensor=cfg.sensor_in_prepare)
     solver = Solver(model, dt=cfg.dt)
     state = model.state()
     contacts = solver.contacts(state)

@@ -4,19 +4,20 @@
 
 1. The 0-moment state of the scene's soil depth is loaded (built first, and
    said so, if missing).
-2. The sensor is *inserted*: particles whose centres lie inside its disk
-   are removed, all bonds are released, and the sensor grows from 30 % to
-   full size about its centre over the first half of
-   ``time.sensor_relax_time`` (pushing the partly overlapping particles
-   aside), then the unbonded bed relaxes under gravity with the board at
-   rest, so the soil presses on the sensor as packed soil does on a buried
-   one (removing every overlapping particle would leave a void).  Then the bonds
-   form again by the same rule (within the contact radius), motion is
-   cleared, and the board starts.  The sensor reading averaged over the
-   second half of the relaxation is the static offset subtracted from its
-   record (the bench sensor is zeroed before each test); the last quarter
-   of the relaxation is that averaging window.  Moving the sensor
-   costs one such relaxation per run instead of a 2 s settling per distance.
+2. The sensor.  With ``sensor.insertion = "prepare"`` it
+   settled with the soil: the 0-moment state of this depth *and distance*
+   holds it, bonds and all, and the bonded bed rests for
+   ``time.sensor_relax_time`` with the board still; the sensor's mean
+   reading over the second half of that window is its static offset,
+   subtracted from its record (the bench sensor is zeroed before each
+   test).  With ``"run"`` (the default) it is *inserted* into the depth's state:
+   particles whose centres lie inside its disk are removed, all bonds are
+   released, the sensor grows from 30 % to full size about its centre over
+   the first half of the window (pushing the partly overlapping particles
+   aside) while the unbonded bed relaxes, then the bonds form again by the
+   same rule and motion is cleared.  One relaxation per run instead of a
+   settling per distance -- but a packing arches over the cavity and its
+   face may touch nothing (docs/stiffness.md, 'The sensor'; the run warns).
    Without a sensor the 0-moment state (with its bonds) is used as it is.
 3. The board moves as x(t) = A sin(2 pi f t) for ``time.duration``.  Every
    sample period (1/sample_rate) the record takes the mean, over that
@@ -224,7 +225,11 @@ class Run:
             prepare(cfg, self.device, out=path, progress=self.progress, log=self.log)
         arrays, attrs = checkpoint.load(path)
         self.prepared_file = str(path)
-        if cfg.sensor.enabled:
+        if cfg.sensor_in_prepare:
+            self.removed = 0
+            self.log(f"run: the sensor at L_V = {cfg.sensor.distance * 1000:g} mm settled with the bed; zeroing it over "
+                     f"{cfg.time.sensor_relax_time * 1000:g} ms at rest")
+        elif cfg.sensor.enabled:
             c = cfg.sensor_center()
             dist = cylinder_distance_x(np.asarray(arrays["x"], np.float64), c, 0.5 * cfg.sensor.diameter,
                                        cfg.sensor.thickness)
@@ -244,9 +249,9 @@ class Run:
         return arrays
 
     def _grow_sensor(self, frac, k):
-        """Scale the sensor mesh about its centre: 30 % at frac 0, full size at 1."""
+        """Scale the sensor mesh about its centre: 30 % at frac 0, full size at 1 (insertion = "run" only)."""
         w = self.w_sensor
-        if w < 0:
+        if w < 0 or self.cfg.sensor_in_prepare:
             return
         s0 = 0.3
         scale = s0 + (1.0 - s0) * min(frac, 1.0)

@@ -94,6 +94,11 @@ class SensorConfig:
     diameter: float = q("m", 0.028)
     thickness: float = q("m", 0.01)
     material: str = "steel"
+    insertion: str = "run"
+    """When the sensor enters the bed: "run" (inserted into the depth's 0-moment state: particles inside it
+    removed, grown during an unbonded relaxation; its face may touch nothing, and the run warns) or
+    "prepare" (present while the soil settles, as the bench buries it while packing; one 0-moment state
+    per depth and distance).  docs/stiffness.md, 'The sensor', compares the two."""
 
 
 @dataclass(frozen=True)
@@ -199,6 +204,11 @@ class SceneConfig:
     def board_face_x(self) -> float:
         return self.board.position + 0.5 * self.board.size[0]
 
+    @property
+    def sensor_in_prepare(self) -> bool:
+        """The sensor is part of the 0-moment state (enabled, insertion = "prepare")."""
+        return bool(self.sensor.enabled and self.sensor.insertion == "prepare")
+
     def sensor_center(self):
         return (self.board_face_x + self.sensor.distance + 0.5 * self.sensor.thickness, 0.5 * self.bin.size[1],
                 self.board.center_height)
@@ -220,6 +230,8 @@ class SceneConfig:
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity")}
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
+        if self.sensor_in_prepare:
+            keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}
         keep["dt"] = self.dt
         return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
@@ -471,6 +483,8 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     check_range("time.sensor_relax_time", t.sensor_relax_time, 0.0)
     check_range("time.checkpoint_interval", t.checkpoint_interval, 0.0, lo_open=True)
     se = c.sensor
+    if se.insertion not in ("prepare", "run"):
+        raise ConfigError("sensor.insertion", se.insertion, '"prepare" (in the bed while it settles) or "run" (inserted later)')
     if se.enabled:
         check_range("sensor.diameter", se.diameter, 0.0, lo_open=True)
         check_range("sensor.thickness", se.thickness, 0.0, lo_open=True)

@@ -267,3 +267,25 @@ def test_prepare_keeps_the_bed_when_the_formed_bonds_refuse_dt(tmp_path):
     assert attrs["max_bonds_per_particle"] >= 8
     assert attrs["bond_dt_bound"] < cfg.dt
     assert attrs["bond_count"] == len(arrays["bond_pairs"]) > 0
+
+
+def test_sensor_settled_with_the_bed_touches_it(tmp_path):
+    """sensor.insertion = "prepare": the sensor is in the bin while the soil
+    settles, so the 0-moment state is per depth and distance, no particle
+    centre lies inside it, and its zeroing window reads the soil resting on
+    it (a static offset > 0) -- where the default insertion may leave its
+    face touching nothing."""
+    from dem_warp.scenebuild import cylinder_distance_x
+    cfg = tiny(tmp_path, ["sensor.insertion='prepare'", "time.duration=0.05", "output.snapshot_cycle=-1"])
+    path = prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    assert path == prepared_path(cfg) and "-L40mm-" in path.name
+    assert cfg.preparation_key() != tiny(tmp_path, ["sensor.insertion='prepare'", "sensor.distance=0.05"]).preparation_key()
+    arrays, attrs = checkpoint.load(path)
+    assert "sensor" in attrs["wall_names"].split(",")
+    d = cylinder_distance_x(arrays["x"].astype(float), cfg.sensor_center(), 0.5 * cfg.sensor.diameter, cfg.sensor.thickness)
+    assert d.min() > 0.0
+    msgs = []
+    ds = xr.open_dataset(Run(cfg, "cpu", out=tmp_path / "r.nc", progress=False, log=msgs.append).execute())
+    assert ds.attrs["removed_particles"] == 0 and ds.attrs["bond_count_initial"] == attrs["bond_count"]
+    assert float(ds.pressure_offset.sel(distance=cfg.sensor.distance)) > 0.0
+    assert not any("no particle touches" in m for m in msgs)
