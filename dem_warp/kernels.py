@@ -143,7 +143,9 @@ class Probes:
 
 @wp.kernel
 def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offset_ref: wp.array(dtype=wp.vec3),
-                           half_wall_skin: float, rebuild: wp.array(dtype=int)):
+                           half_wall_skin: float, rebuild: wp.array(dtype=int), clear_forces: int):
+    """Offset and velocity of each wall at ``time``; with clear_forces, zero its force and torque for the
+    step about to run (0 in the rebuild after a step, which must leave that step's forces readable)."""
     w = wp.tid()
     t = float(time[0]) - walls.start_time[w]
     kind = walls.motion[w]
@@ -164,8 +166,9 @@ def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offse
     # invalidates the particles' wall-candidate masks
     if wp.length(off - offset_ref[w]) > half_wall_skin:
         rebuild[0] = 1
-    walls.force[w] = wp.vec3(0.0)
-    walls.torque[w] = wp.vec3(0.0)
+    if clear_forces != 0:
+        walls.force[w] = wp.vec3(0.0)
+        walls.torque[w] = wp.vec3(0.0)
 
 
 @wp.kernel

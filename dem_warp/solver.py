@@ -430,7 +430,7 @@ class Solver:
             if m.wall_data.count > 31:
                 raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
             wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
-                      inputs=[state.time, m.wall_data, c.wall_offset_ref, 1e30, c.rebuild_flag], device=d)
+                      inputs=[state.time, m.wall_data, c.wall_offset_ref, 1e30, c.rebuild_flag, 0], device=d)
             wp.launch(K.wall_mask_kernel, dim=m.particle_count,
                       inputs=[state.x, m.particles.radius, m.wall_data, 0.5 * c.skin + c.wall_skin, c.wall_mask,
                               c.wall_offset_ref], device=d)
@@ -445,7 +445,7 @@ class Solver:
         if m.wall_data.count:
             wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
                       inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
-                              contacts.rebuild_flag], device=d)
+                              contacts.rebuild_flag, 1], device=d)
         if self.half:
             state.f.zero_()
             state.torque.zero_()

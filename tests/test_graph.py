@@ -184,3 +184,28 @@ def test_graph_that_fails_to_instantiate_falls_back_to_steps(device, monkeypatch
         out[graph] = snapshot(model, state, c)
     assert out[True]["steps"] == 75
     assert_same(out[False], out[True], device)
+
+
+@pytest.mark.parametrize("graph", [False, True])
+def test_wall_force_holds_the_last_steps_force_after_rebuild_steps(device, graph):
+    """walls.force is the force of the last step, also after a step that ends with
+    a neighbour-list rebuild (which once zeroed it): sampled every step over a
+    stretch with rebuilds, it equals that step's impulse increment / dt.
+    Both are float32 sums of the same contact forces (the impulse of F dt):
+    tolerance ~ contacts x eps x |F| (atomics on CUDA sum in another order)."""
+    model, state, solver, c, bonds = scene(device, 0, graph, 2.0 * R * 0.9995)
+    wd = model.wall_data
+    solver.advance(state, c, bonds, 300)  # the lattice falls onto the floor
+    r0 = c.rebuild_count
+    rebuild_steps = 0
+    n = model.particle_count
+    for _ in range(300):
+        wd.impulse.zero_()  # so that the impulse after the step is that step's sum of F dt alone
+        before = c.rebuild_count
+        solver.advance(state, c, bonds, 1)
+        f = wd.force.numpy().astype(np.float64)  # every wall [W, 3]
+        df = wd.impulse.numpy().astype(np.float64) / solver.dt
+        rebuild_steps += c.rebuild_count > before and np.abs(df).max() > 0.0  # a rebuild step under load
+        scale = max(np.abs(f).max(), 1e-6)
+        np.testing.assert_allclose(f, df, rtol=0, atol=n * F32_EPS * scale)
+    assert c.rebuild_count - r0 >= 2 and rebuild_steps >= 2
