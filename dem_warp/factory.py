@@ -40,6 +40,11 @@ def prepared_path(cfg: SceneConfig) -> Path:
     return Path(cfg.output.prepared_dir) / f"{cfg.name}-depth{round(cfg.soil.depth * 1000):d}mm{sens}-{cfg.preparation_key()}.nc"
 
 
+def settled_path(cfg: SceneConfig) -> Path:
+    """Where the settled, struck-off, unbonded bed (prepare's first stage) lives, keyed by cfg.settle_key()."""
+    return prepared_path(cfg).with_name(prepared_path(cfg).name.replace(cfg.preparation_key(), f"settled-{cfg.settle_key()}"))
+
+
 def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
     r = cfg.soil.radius
     rmax = r * (1 + cfg.soil.radius_spread)
@@ -126,18 +131,14 @@ def check_bond_step(cfg: SceneConfig, z: int = 6):
                           f"{z} bonds on a particle (docs/physics.md)")
 
 
-def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print) -> Path:
-    """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path."""
-    device = wp.get_device(device)
-    t_wall = time.perf_counter()
-    check_bond_step(cfg)
+def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
+    """Fill, settle unbonded, strike off; save the result to ``stage`` before anything can fail on it."""
     rng = np.random.default_rng(cfg.prepare.seed)
     x, radius = lattice(cfg, rng)
     log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
     vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
     model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
-    dt_settle = cfg.dt * cfg.prepare.dt_factor
-    solver = Solver(model, dt=dt_settle)
+    solver = Solver(model, dt=cfg.settle_dt)
     state = model.state()
     contacts = solver.contacts(state)
     steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
@@ -148,11 +149,33 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         log(f"prepare: warning: the bed did not come to rest within prepare.settle_time = {cfg.prepare.settle_time:g} s: "
             f"rms speed {v_rms:.3g} m/s > prepare.velocity_threshold = {cfg.prepare.velocity_threshold:.3g} m/s "
             "(recorded in the file as settled = 0; raise settle_time for a bed at rest)")
-    # strike off above the fill height
     xs = state.x.numpy().astype(np.float64)
     keep = xs[:, 2] + radius <= cfg.fill_height
     log(f"prepare: struck off {int((~keep).sum())} particles above {cfg.fill_height:.3f} m")
-    model = build_model(cfg, xs[keep], radius[keep], device, velocity=state.v.numpy()[keep], sensor=cfg.sensor_in_prepare)
+    arrays = {"x": xs[keep], "v": state.v.numpy()[keep].astype(np.float64), "radius": radius[keep]}
+    checkpoint.write_netcdf_atomic(checkpoint.to_dataset(arrays, {
+        "kind": "settled bed (prepare, first stage)", "scene": cfg.name, "settle_key": cfg.settle_key(),
+        "settled": int(settled), "settle_rms_speed": v_rms, "settle_time": state.t, "settle_dt": cfg.settle_dt,
+        "device": str(device)}), stage)
+    log(f"prepare: saved the settled bed to {stage}")
+    return xs[keep], radius[keep], arrays["v"], settled, v_rms
+
+
+def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print) -> Path:
+    """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path."""
+    device = wp.get_device(device)
+    t_wall = time.perf_counter()
+    check_bond_step(cfg)
+    stage = settled_path(cfg)
+    if stage.exists():
+        arrays, sattrs = checkpoint.load(stage)
+        xk, rk, vk = (np.asarray(arrays[k], np.float64) for k in ("x", "radius", "v"))
+        settled, v_rms = bool(sattrs["settled"]), float(sattrs["settle_rms_speed"])
+        log(f"prepare: using the settled bed {stage} ({len(xk)} particles; settled {sattrs['settle_time']:.3f} s, "
+            f"rms speed {v_rms:.2e} m/s)")
+    else:
+        xk, rk, vk, settled, v_rms = _settle_stage(cfg, device, stage, progress, log)
+    model = build_model(cfg, xk, rk, device, velocity=vk, sensor=cfg.sensor_in_prepare)
     solver = Solver(model, dt=cfg.dt)
     state = model.state()
     contacts = solver.contacts(state)

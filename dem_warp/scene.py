@@ -136,7 +136,10 @@ class PrepareConfig:
     relax_time: float = q("s", 0.1)
     """Relaxation after striking off the surplus [s]."""
     dt_factor: float = q("", 1.0)
-    """Settling step = dt_factor x time.dt (no bonds while settling) [-]."""
+    """Settling step = dt_factor x time.dt (no bonds while settling) [-], unless settle_dt is set."""
+    settle_dt: float = q("s", 0.0)
+    """Settling step [s]; 0: dt_factor x time.dt.  Set it, and the settled bed no longer depends on
+    time.dt: a run with another dt reuses it (only the relaxation and the bonding are redone)."""
     seed: int = 1
 
 
@@ -233,6 +236,24 @@ class SceneConfig:
         if self.sensor_in_prepare:
             keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}
         keep["dt"] = self.dt
+        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+    @property
+    def settle_dt(self) -> float:
+        """Step of the unbonded settling [s] (prepare.settle_dt, else prepare.dt_factor x time.dt)."""
+        return self.prepare.settle_dt if self.prepare.settle_dt > 0 else self.prepare.dt_factor * self.dt
+
+    def settle_key(self) -> str:
+        """Hash of everything the settled, struck-off, unbonded bed depends on (not dt itself, nor the
+        bonds or the relaxation: changing those reuses the settled stage)."""
+        d = self.to_dict()
+        keep = {k: d[k] for k in ("materials", "interactions", "bin", "gravity")}
+        keep["soil"] = {k: v for k, v in d["soil"].items() if k != "bonds"}
+        keep["prepare"] = {k: v for k, v in d["prepare"].items() if k not in ("relax_time", "dt_factor", "settle_dt")}
+        keep["settle_dt"] = self.settle_dt
+        keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
+        if self.sensor_in_prepare:
+            keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}
         return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
     def with_overrides(self, overrides) -> "SceneConfig":
@@ -480,6 +501,7 @@ def validate(c: SceneConfig, *, check_files: bool = True):
         check_range("time.dt", t.dt, 0.0, lo_open=True)
     check_range("time.duration", t.duration, 0.0, lo_open=True)
     check_range("time.sample_rate", t.sample_rate, 0.0, 0.5 / c.dt, lo_open=True)
+    check_range("prepare.settle_dt", c.prepare.settle_dt, 0.0)
     check_range("time.sensor_relax_time", t.sensor_relax_time, 0.0)
     check_range("time.checkpoint_interval", t.checkpoint_interval, 0.0, lo_open=True)
     se = c.sensor

@@ -289,3 +289,23 @@ def test_sensor_settled_with_the_bed_touches_it(tmp_path):
     assert ds.attrs["removed_particles"] == 0 and ds.attrs["bond_count_initial"] == attrs["bond_count"]
     assert float(ds.pressure_offset.sel(distance=cfg.sensor.distance)) > 0.0
     assert not any("no particle touches" in m for m in msgs)
+
+
+def test_prepare_reuses_the_settled_bed_for_another_dt(tmp_path):
+    """Stage one (fill, settle, strike off) is saved and keyed by what it depends on:
+    with prepare.settle_dt set, another time.dt or bond stiffness reuses it, and
+    redoes only the relaxation and the bonding."""
+    from dem_warp.factory import settled_path
+    base = ["prepare.settle_dt=6e-5"]
+    a, b = tiny(tmp_path, base), tiny(tmp_path, base + ["time.dt=2.5e-5", "soil.bonds.normal_stiffness=5e8"])
+    assert a.settle_key() == b.settle_key() and a.preparation_key() != b.preparation_key()
+    assert tiny(tmp_path, ["prepare.settle_dt=5e-5"]).settle_key() != a.settle_key()
+    logs = {}
+    for name, cfg in (("a", a), ("b", b)):
+        logs[name] = []
+        prepare(cfg, "cpu", progress=False, log=logs[name].append)
+    assert any("saved the settled bed" in m for m in logs["a"])
+    assert any("using the settled bed" in m for m in logs["b"]) and not any("settled for" in m for m in logs["b"])
+    assert settled_path(a) == settled_path(b) and settled_path(a).exists()
+    (xa, aa), (xb, ab) = (checkpoint.load(prepared_path(c)) for c in (a, b))
+    assert aa["particle_count"] == ab["particle_count"]
