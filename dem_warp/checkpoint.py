@@ -16,6 +16,8 @@ import numpy as np
 import warp as wp
 import xarray as xr
 
+from .errors import OutputError
+
 from .model import Model, State
 from .solver import Bonds, Contacts, Solver
 
@@ -73,11 +75,18 @@ def save(path, state: State, contacts: Contacts | None = None, bonds: Bonds | No
 
 
 def load(path) -> tuple[dict, dict]:
-    """Read a checkpoint: (arrays, attrs)."""
-    with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as ds:
-        if ds.attrs.get("format") != FORMAT:
-            raise ValueError(f"{path}: not a dem_warp checkpoint (format={ds.attrs.get('format')!r})")
-        return {k: ds[k].values for k in ds.data_vars}, dict(ds.attrs)
+    """Read a checkpoint: (arrays, attrs).  A corrupt, truncated or foreign file raises
+    OutputError naming it and what to do (delete it: prepare or the run builds it again)."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as ds:
+            fmt = ds.attrs.get("format")
+            if fmt == FORMAT:
+                return {k: ds[k].values for k in ds.data_vars}, dict(ds.attrs)
+    except (OSError, ValueError, RuntimeError) as e:
+        raise OutputError(f"{path} is not a readable dem_warp state (corrupt or truncated: {type(e).__name__}); "
+                          "delete it, then `dem-warp prepare SCENE` (a prepared state) or rerun without --resume "
+                          "(a checkpoint)") from None
+    raise OutputError(f"{path} is not a dem_warp state (format = {fmt!r}); delete it or point output.prepared_dir elsewhere")
 
 
 def restore_state(model: Model, arrays: dict) -> State:

@@ -57,7 +57,8 @@ def main(argv=None):
     p.add_argument("--distances", action="store_true",
                    help="one physical-sensor run per design distance (default: probes give all distances in one run)")
     p.add_argument("--resume", action="store_true", help="skip complete runs and resume stopped ones")
-    p.add_argument("--dry-run", action="store_true", help="list the runs only")
+    p.add_argument("--dry-run", action="store_true",
+                   help="list the runs with an estimated wall time each and for the design (on --device)")
     p = sub.add_parser("analyze", help="tables and figures from run files")
     p.add_argument("runs", nargs="+", help="netCDF run files or folders")
     p.add_argument("--out", required=True, help="output folder")
@@ -100,7 +101,8 @@ def _dispatch(a):
     if a.cmd == "sweep":
         from .sweep import run_sweep
         cfg = load_scene(a.scene, a.overrides)
-        run_sweep(cfg, _device(a.device) if not a.dry_run else "cpu", factors=a.factors, distances=a.distances,
+        dev = a.device if (a.dry_run and a.device) else _device(a.device)  # a dry run may estimate for another machine
+        run_sweep(cfg, dev, factors=a.factors, distances=a.distances,
                   resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress)
         return 0
     if a.cmd == "analyze":

@@ -330,7 +330,7 @@ class Run:
         if resume and self.ckpt.exists():
             arrays, attrs = checkpoint.load(self.ckpt)
             if attrs.get("scene_json") != json.dumps(cfg.to_dict(), sort_keys=True, default=str):
-                raise ValueError(f"{self.ckpt} belongs to a different scene/parameter set; remove it or rerun without --resume")
+                raise OutputError(f"{self.ckpt} belongs to a different scene/parameter set; remove it or rerun without --resume")
             self.removed = int(attrs.get("removed_particles", 0))
             self.prepared_file = attrs.get("prepared_file", "")
             self._setup(arrays)

@@ -10,7 +10,10 @@ dask.distributed scheduler with one worker per GPU needs.
 """
 from __future__ import annotations
 
+import math
 import sys
+
+import xarray as xr
 
 
 from .runner import Run, default_output, is_complete, run_name
@@ -39,6 +42,45 @@ def design_runs(cfg: SceneConfig, factors=("amplitude", "frequency", "depth"), d
                 ov += [f"sensor.distance={d}", "sensor.enabled=true"] if d is not None else ["sensor.enabled=false"]
                 runs.append(ov)
     return runs
+
+
+RATE = {"cpu": 3.0e6, "cuda": 3.7e8}
+"""Recorded stepping rates of a bonded bed [particle-steps/s]: this project's 2-core CPU (quickstart),
+an H100 (the full-scale study run), BENCHMARKS.md, 2026-12-15."""
+
+
+def estimate_particles(cfg: SceneConfig) -> int:
+    """Particles of the 0-moment state: its file's count if prepared, else the fill volume at
+    packing fraction 0.58 over one particle's volume."""
+    from .factory import prepared_path
+    p = prepared_path(cfg)
+    if p.exists():
+        try:
+            with xr.open_dataset(p) as ds:
+                return int(ds.attrs["particle_count"])
+        except (OSError, ValueError, KeyError):
+            pass
+    L = cfg.bin.size
+    return int(L[0] * L[1] * cfg.fill_height * 0.58 / (4.0 / 3.0 * math.pi * cfg.soil.radius ** 3))
+
+
+def estimate_wall(cfg: SceneConfig, device_kind: str, prepared_seen: set) -> float:
+    """Wall time of one run [s], its preparation included the first time a 0-moment state is needed."""
+    from .factory import prepared_path
+    n = estimate_particles(cfg)
+    relax = cfg.time.sensor_relax_time if cfg.sensor.enabled else 0.0
+    steps = (relax + cfg.time.duration) / cfg.dt
+    p = prepared_path(cfg)
+    if not p.exists() and p not in prepared_seen:
+        prepared_seen.add(p)
+        steps += cfg.prepare.overfill * cfg.prepare.settle_time / cfg.settle_dt + cfg.prepare.relax_time / cfg.dt
+    return n * steps / RATE[device_kind]
+
+
+def _fmt(seconds: float) -> str:
+    m, s = divmod(int(seconds + 0.5), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
 
 
 def _run_task(scene_dict, source, overrides, device, resume):
@@ -71,12 +113,19 @@ def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "d
         for f in futures:
             log(f"sweep: wrote {f.result()}")
         return outs
+    device_kind = "cuda" if str(device).startswith("cuda") else "cpu"
+    total, prepared_seen = 0.0, set()
     for i, ov in enumerate(runs):
         c = cfg.with_overrides(ov)
         out = default_output(c)
         outs.append(out)
         if dry_run:
-            print(f"{i + 1:3d}/{len(runs)} {run_name(c)} -> {out}")
+            est = estimate_wall(c, device_kind, prepared_seen)
+            total += est
+            print(f"{i + 1:3d}/{len(runs)} {run_name(c)} -> {out}  (~{_fmt(est)} on {device_kind})")
+            if i == len(runs) - 1:
+                print(f"design: {len(runs)} runs, ~{_fmt(total)} on {device_kind} (estimated from the recorded "
+                      f"throughput, {RATE[device_kind]:.1e} particle-steps/s; BENCHMARKS.md)")
             continue
         if out.exists() and is_complete(out):
             log(f"sweep: {i + 1}/{len(runs)} {run_name(c)} complete, skipped")

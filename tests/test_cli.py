@@ -169,3 +169,34 @@ def test_cli_run_not_on_a_terminal_logs_progress(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     prog = [ln for ln in r.stderr.splitlines() if " steps (" in ln and "ETA" in ln]
     assert any(ln.startswith("settle:") for ln in prog) and any("quickstart_" in ln for ln in prog)
+
+
+def test_corrupt_prepared_state_is_one_line_naming_it(tmp_path):
+    """A truncated 0-moment state found by `run`: exit 2, the file named, what to do; no traceback."""
+    from dem_warp.factory import prepared_path
+    over = __import__("scenes").TINY + [f"output.dir='{tmp_path}/runs'", f"output.prepared_dir='{tmp_path}/prepared'"]
+    cfg = tiny(tmp_path)
+    bad = prepared_path(cfg)
+    bad.parent.mkdir(parents=True)
+    bad.write_bytes(b"CDF\x01 truncated")
+    args = ["run", str(QUICKSTART), "--device", "cpu", "--no-progress"]
+    for o in over:
+        args += ["--set", o]
+    rc, _, err = cli(*args)
+    assert rc == 2 and "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert str(bad) in last and "corrupt or truncated" in last and "dem-warp prepare" in last
+
+
+def test_dry_run_estimate_is_particles_times_steps_over_the_recorded_rate(tmp_path):
+    """wall ~ N (steps of the run + of the preparation, the first time a state is needed) / rate."""
+    import math
+    from dem_warp.sweep import RATE, estimate_particles, estimate_wall
+    cfg = tiny(tmp_path)
+    n = estimate_particles(cfg)  # no prepared state: the fill volume at packing 0.58
+    assert n == int(0.16 * 0.08 * cfg.fill_height * 0.58 / (4 / 3 * math.pi * cfg.soil.radius ** 3))
+    run_steps = (cfg.time.sensor_relax_time + cfg.time.duration) / cfg.dt
+    prep_steps = cfg.prepare.overfill * cfg.prepare.settle_time / cfg.settle_dt + cfg.prepare.relax_time / cfg.dt
+    seen = set()
+    assert estimate_wall(cfg, "cpu", seen) == pytest.approx(n * (run_steps + prep_steps) / RATE["cpu"])
+    assert estimate_wall(cfg, "cuda", seen) == pytest.approx(n * run_steps / RATE["cuda"])  # prepared once only
