@@ -45,7 +45,7 @@ import numpy as np
 import warp as wp
 import xarray as xr
 
-from . import __version__, checkpoint
+from . import __version__, checkpoint, output
 from . import kernels as K
 from .errors import OutputError
 from .factory import build_model, prepare, prepared_path
@@ -53,7 +53,6 @@ from .scene import SceneConfig, load_scene
 from .scenebuild import cylinder_distance_x
 from .solver import Solver, bond_params
 
-COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 
 
 def run_name(cfg: SceneConfig) -> str:
@@ -500,42 +499,13 @@ class Run:
         self.t_io += time.perf_counter() - t0
 
     def dataset(self, n: int, complete: bool, wall: float = 0.0) -> xr.Dataset:
+        """The run file of the first ``n`` samples (dem_warp.output: the contract)."""
         cfg = self.cfg
         rec = self.rec
         t = (np.arange(n) + 1) / self.fs
         bd = cfg.board
-        direction = np.asarray(bd.direction, float) / np.linalg.norm(bd.direction)
-        disp = bd.amplitude * np.sin(2 * np.pi * bd.frequency * t)
-        dist = np.array([c[0] for c in self.channels])
-        kind = np.array([c[1] for c in self.channels])
-        ds = xr.Dataset(
-            {
-                "pressure": (("time", "distance"), rec["pressure"][:n],
-                             {"units": "Pa", "long_name": "pressure on a face normal to the drive direction (zeroed sensor, board face, or -sigma_xx of a probe)",
-                              "cell_methods": "time: mean (interval: sample period)"}),
-                "pressure_offset": (("distance",), rec["offset"],
-                                    {"units": "Pa", "long_name": "static sensor reading subtracted (zeroing before the test)"}),
-                "probe_stress": (("time", "distance", "component"), rec["stress"][:n],
-                                 {"units": "Pa", "long_name": "mean stress in the probe volume (Love-Weber, tension positive)"}),
-                "board_displacement": (("time",), disp, {"units": "m", "long_name": "board displacement along the drive direction"}),
-                "board_force": (("time",), rec["board_force"][:n] @ direction,
-                                {"units": "N", "long_name": "force of the soil on the board along the drive direction"}),
-                "board_force_vector": (("time", "axis"), rec["board_force"][:n],
-                                       {"units": "N", "long_name": "force of the soil on the board"}),
-                "bond_count": (("time",), rec["bond_count"][:n], {"units": "1", "long_name": "intact bonds"}),
-            },
-            coords={
-                "time": ("time", t, {"units": "s", "long_name": "time since the board started moving"}),
-                "distance": ("distance", dist, {"units": "m", "long_name": "vibration distance from the board face"}),
-                "kind": ("distance", kind, {"long_name": "channel kind: sensor, probe or board"}),
-                "component": ("component", list(COMPONENTS)),
-                "axis": ("axis", ["x", "y", "z"]),
-                "amplitude": ((), bd.amplitude, {"units": "m", "long_name": "board amplitude A"}),
-                "frequency": ((), bd.frequency, {"units": "Hz", "long_name": "board frequency f"}),
-                "soil_depth": ((), cfg.soil.depth, {"units": "m", "long_name": "soil depth H_s above the board centre"}),
-            },
-        )
         snaps = self._snapshot_times()
+        snap_vars = None
         if snaps:
             done = rec["snap_done"].astype(bool)
             keep = slice(None)
@@ -544,36 +514,34 @@ class Run:
                 r3 = 3.0 * self.model.radius_max
                 keep = np.nonzero((np.abs(x0[:, 1] - 0.5 * cfg.bin.size[1]) <= r3)
                                   | (np.abs(x0[:, 2] - bd.center_height) <= r3))[0]
-            ds["snapshot_time"] = ("snapshot", np.asarray(snaps), {"units": "s", "long_name": "snapshot time since the board started moving"})
-            ds["snapshot_phase"] = ("snapshot", np.asarray(cfg.output.snapshot_phases), {"units": "1", "long_name": "fraction of the excitation cycle"})
-            ds["snapshot_board_displacement"] = ("snapshot", bd.amplitude * np.sin(2 * np.pi * bd.frequency * np.asarray(snaps)), {"units": "m"})
-            for key, name, ln, u in (("snap_x", "particle_position", "particle centre", "m"),
-                                     ("snap_v", "particle_velocity", "particle velocity", "m/s"),
-                                     ("snap_f", "particle_net_force", "net contact and bond force on the particle", "N"),
-                                     ("snap_load", "particle_contact_force", "sum of the magnitudes of the particle's contact and bond forces", "N")):
+            snap_vars = {"snapshot_time": np.asarray(snaps),
+                         "snapshot_phase": np.asarray(cfg.output.snapshot_phases),
+                         "snapshot_board_displacement": bd.amplitude * np.sin(2 * np.pi * bd.frequency * np.asarray(snaps))}
+            for key, name in (("snap_x", "particle_position"), ("snap_v", "particle_velocity"),
+                              ("snap_f", "particle_net_force"), ("snap_load", "particle_contact_force")):
                 arr = rec[key][:, keep].copy()
                 arr[~done] = np.nan
-                dims = ("snapshot", "particle", "axis")[: arr.ndim]
-                ds[name] = (dims, arr, {"units": u, "long_name": ln})
-            ds["particle_radius"] = ("particle", self.model.radius_np[keep], {"units": "m"})
-            ds["particle_index"] = ("particle", np.arange(self.model.particle_count)[keep], {"long_name": "particle id in the run"})
-        if self.bonds is not None:
-            bpos = self.bonds.broken_positions(self.state)
-            ds["broken_bond_position"] = (("broken_bond", "axis"), bpos,
-                                          {"units": "m", "long_name": "midpoint of each broken bond when the file was written"})
+                snap_vars[name] = arr
+            snap_vars["particle_radius"] = self.model.radius_np[keep]
+            snap_vars["particle_index"] = np.arange(self.model.particle_count)[keep]
         bp = self.bond_params
-        ds.attrs.update({
-            "title": f"dem_warp run {run_name(cfg)}", "Conventions": "CF-1.10", "source": f"dem_warp {__version__}",
-            "scene": cfg.name, "amplitude": bd.amplitude, "frequency": bd.frequency, "soil_depth": cfg.soil.depth,
-            "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.dt,
-            "sample_rate": self.fs, "duration": cfg.time.duration, "particle_count": self.model.particle_count,
-            "removed_particles": self.removed, "device": str(self.device), "complete": int(complete),
-            "samples_written": n, "wall_seconds": wall, "prepared_file": self.prepared_file,
-            "bond_count_initial": self.bonds.count if self.bonds is not None else 0,
-            "bond_radius": bp.radius if bp else 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "scene_json": json.dumps(cfg.to_dict(), sort_keys=True, default=str),
-        })
-        return ds
+        return output.run_dataset(
+            time=t, distance=[c[0] for c in self.channels], kind=[c[1] for c in self.channels],
+            pressure=rec["pressure"][:n], pressure_offset=rec["offset"], probe_stress=rec["stress"][:n],
+            board_displacement=bd.amplitude * np.sin(2 * np.pi * bd.frequency * t),
+            board_force_vector=rec["board_force"][:n], direction=bd.direction, bond_count=rec["bond_count"][:n],
+            amplitude=bd.amplitude, frequency=bd.frequency, soil_depth=cfg.soil.depth, snapshots=snap_vars,
+            broken_bond_position=self.bonds.broken_positions(self.state) if self.bonds is not None else None,
+            attrs={
+                "title": f"dem_warp run {run_name(cfg)}", "source": f"dem_warp {__version__}",
+                "scene": cfg.name, "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.dt,
+                "sample_rate": self.fs, "duration": cfg.time.duration, "particle_count": self.model.particle_count,
+                "removed_particles": self.removed, "device": str(self.device), "complete": int(complete),
+                "samples_written": n, "wall_seconds": wall, "prepared_file": self.prepared_file,
+                "bond_count_initial": self.bonds.count if self.bonds is not None else 0,
+                "bond_radius": bp.radius if bp else 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "scene_json": json.dumps(cfg.to_dict(), sort_keys=True, default=str),
+            })
 
     def _write(self, n, complete, wall=0.0) -> Path:
         t0 = time.perf_counter()

@@ -187,6 +187,8 @@ def test_small_scene_end_to_end_netcdf(tiny_prepared):
     assert float(ds.pressure.sel(distance=0.0).max()) > 1e3
     assert np.isfinite(ds.pressure).all()
     assert ds.particle_position.sizes["snapshot"] == 2
+    from dem_warp.output import validate
+    validate(ds)  # the contract of dem_warp.output, attributes included
 
 
 def test_resume_gives_the_uninterrupted_record(tiny_prepared):

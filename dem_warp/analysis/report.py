@@ -86,6 +86,7 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     fig.tight_layout()
     fig.savefig(out / "spectra.png", dpi=130)
     plt.close(fig)
+    runs.close()  # release the lazily opened files before reopening them one by one (netCDF4/HDF5 handles)
     # pressure time series of the first run, and diffusion angles from snapshots
     with xr.open_dataset(files[0]) as ds0:
         fig, ax = plt.subplots(figsize=(8, 3.5))

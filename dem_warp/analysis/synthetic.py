@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from ..output import run_dataset
+
 
 def synthetic_run(*, amplitude=0.01, frequency=11.0, soil_depth=0.3, duration=1.0, sample_rate=1000.0,
                   distances=(0.0, 0.1, 0.25, 0.4), peak=lambda d: 40e3 * np.exp(-8.0 * d), harmonics=(),
@@ -22,17 +24,14 @@ def synthetic_run(*, amplitude=0.01, frequency=11.0, soil_depth=0.3, duration=1.
     s = s / np.max(np.abs(s))
     d = np.asarray(distances, float)
     p = peak(d)[None, :] * s[:, None] + noise * rng.normal(size=(len(t), len(d)))
-    ds = xr.Dataset(
-        {"pressure": (("time", "distance"), p, {"units": "Pa", "long_name": "pressure"}),
-         "board_displacement": (("time",), amplitude * np.sin(2 * np.pi * frequency * t), {"units": "m"}),
-         "board_force": (("time",), np.zeros_like(t), {"units": "N"})},
-        coords={"time": ("time", t, {"units": "s"}), "distance": ("distance", d, {"units": "m"}),
-                "kind": ("distance", np.array(["probe"] * len(d))),
-                "amplitude": ((), amplitude, {"units": "m"}), "frequency": ((), frequency, {"units": "Hz"}),
-                "soil_depth": ((), soil_depth, {"units": "m"})},
-        attrs={"complete": 1, "scene": "synthetic"})
+    disp = amplitude * np.sin(2 * np.pi * frequency * t)
+    snaps = None
     if particles:
-        ds["particle_position"] = (("snapshot", "particle", "axis"), rng.uniform(0, 1, (snapshots, particles, 3)).astype(np.float32))
-        ds["particle_contact_force"] = (("snapshot", "particle"), rng.uniform(0, 1, (snapshots, particles)).astype(np.float32))
-        ds["particle_radius"] = (("particle",), np.full(particles, 0.004))
+        snaps = {"particle_position": rng.uniform(0, 1, (snapshots, particles, 3)).astype(np.float32),
+                 "particle_contact_force": rng.uniform(0, 1, (snapshots, particles)).astype(np.float32),
+                 "particle_radius": np.full(particles, 0.004)}
+    ds = run_dataset(time=t, distance=d, kind=["probe"] * len(d), pressure=p, board_displacement=disp,
+                     board_force_vector=np.zeros((len(t), 3)), direction=(1.0, 0.0, 0.0), amplitude=amplitude,
+                     frequency=frequency, soil_depth=soil_depth, snapshots=snaps,
+                     attrs={"complete": 1, "scene": "synthetic", "samples_written": len(t)})
     return ds

@@ -1,0 +1,161 @@
+"""The run file's contract: one definition of every variable, built and checked here.
+
+    ds = run_dataset(time=t, distance=d, kind=k, pressure=p, ..., attrs={...})
+    validate(ds)          # run_dataset already does; readers may too
+
+``VARIABLES`` names each variable and coordinate of a run file with its
+dimensions, units and long name; ``docs/output.md`` documents exactly these
+(``tests/test_output.py`` checks it).  The runner builds its files here and
+so does :func:`dem_warp.analysis.synthetic.synthetic_run`, so the analysis
+is tested on files of the same shape as the simulation's.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
+"""Order of the probe stress components."""
+
+
+@dataclass(frozen=True)
+class Var:
+    dims: tuple
+    units: str | None
+    long_name: str
+    required: bool = True
+    """Present in every run file (False: only with snapshots, bonds, or probes)."""
+    coord: bool = False
+
+
+VARIABLES = {
+    # coordinates
+    "time": Var(("time",), "s", "time since the board started moving", coord=True),
+    "distance": Var(("distance",), "m", "vibration distance from the board face", coord=True),
+    "kind": Var(("distance",), None, "channel kind: sensor, probe or board", coord=True),
+    "component": Var(("component",), None, "probe stress component", coord=True),
+    "axis": Var(("axis",), None, "axis", coord=True),
+    "amplitude": Var((), "m", "board amplitude A", coord=True),
+    "frequency": Var((), "Hz", "board frequency f", coord=True),
+    "soil_depth": Var((), "m", "soil depth H_s above the board centre", coord=True),
+    # records
+    "pressure": Var(("time", "distance"), "Pa", "pressure on a face normal to the drive direction (zeroed sensor, "
+                    "board face, or -sigma_xx of a probe)"),
+    "pressure_offset": Var(("distance",), "Pa", "static sensor reading subtracted (zeroing before the test)"),
+    "probe_stress": Var(("time", "distance", "component"), "Pa",
+                        "mean stress in the probe volume (Love-Weber, tension positive)"),
+    "board_displacement": Var(("time",), "m", "board displacement along the drive direction"),
+    "board_force": Var(("time",), "N", "force of the soil on the board along the drive direction"),
+    "board_force_vector": Var(("time", "axis"), "N", "force of the soil on the board"),
+    "bond_count": Var(("time",), "1", "intact bonds"),
+    # snapshots (output.snapshot_cycle >= 0)
+    "snapshot_time": Var(("snapshot",), "s", "snapshot time since the board started moving", required=False),
+    "snapshot_phase": Var(("snapshot",), "1", "fraction of the excitation cycle", required=False),
+    "snapshot_board_displacement": Var(("snapshot",), "m", "board displacement at the snapshot", required=False),
+    "particle_position": Var(("snapshot", "particle", "axis"), "m", "particle centre", required=False),
+    "particle_velocity": Var(("snapshot", "particle", "axis"), "m/s", "particle velocity", required=False),
+    "particle_net_force": Var(("snapshot", "particle", "axis"), "N", "net contact and bond force on the particle",
+                              required=False),
+    "particle_contact_force": Var(("snapshot", "particle"), "N",
+                                  "sum of the magnitudes of the particle's contact and bond forces", required=False),
+    "particle_radius": Var(("particle",), "m", "particle radius", required=False),
+    "particle_index": Var(("particle",), "1", "particle id in the run", required=False),
+    "broken_bond_position": Var(("broken_bond", "axis"), "m", "midpoint of each broken bond when the file was written",
+                                required=False),
+}
+
+ATTRS = ("scene", "dt", "sample_rate", "duration", "particle_count", "removed_particles", "device", "complete",
+         "samples_written", "wall_seconds", "prepared_file", "bond_count_initial", "scene_json", "created")
+"""Global attributes every run file carries (besides amplitude, frequency, soil_depth and CF's title/Conventions/source)."""
+
+_EXTRA_ATTRS = {"time": {}, "pressure": {"cell_methods": "time: mean (interval: sample period)"}}
+
+
+class ContractError(ValueError):
+    """A dataset that does not follow the run file's contract."""
+
+
+def _attrs(name):
+    v = VARIABLES[name]
+    a = {"long_name": v.long_name}
+    if v.units is not None:
+        a["units"] = v.units
+    a.update(_EXTRA_ATTRS.get(name, {}))
+    return a
+
+
+def run_dataset(*, time, distance, kind, pressure, board_displacement, board_force_vector, direction, amplitude,
+                frequency, soil_depth, pressure_offset=None, probe_stress=None, bond_count=None, snapshots=None,
+                broken_bond_position=None, attrs=None, check=True) -> xr.Dataset:
+    """The run file as an ``xarray.Dataset`` from its arrays (SI units, shapes as in VARIABLES).
+
+    board_force is the projection of board_force_vector [T, 3] on the unit
+    drive ``direction``.  ``snapshots``: dict of the snapshot variables
+    (snapshot_time, ..., particle_index) or None.  ``attrs`` adds to the
+    CF attributes; with ``check`` the result is validated.
+    """
+    t = np.asarray(time, float)
+    d = np.asarray(distance, float)
+    nt, nd = len(t), len(d)
+    direction = np.asarray(direction, float) / np.linalg.norm(direction)
+    fv = np.asarray(board_force_vector, float).reshape(nt, 3)
+    values = {
+        "pressure": np.asarray(pressure, float).reshape(nt, nd),
+        "pressure_offset": np.zeros(nd) if pressure_offset is None else np.asarray(pressure_offset, float),
+        "probe_stress": (np.full((nt, nd, 6), np.nan) if probe_stress is None
+                         else np.asarray(probe_stress, float).reshape(nt, nd, 6)),
+        "board_displacement": np.asarray(board_displacement, float),
+        "board_force": fv @ direction,
+        "board_force_vector": fv,
+        "bond_count": np.zeros(nt, np.int64) if bond_count is None else np.asarray(bond_count),
+    }
+    ds = xr.Dataset({k: (VARIABLES[k].dims, v, _attrs(k)) for k, v in values.items()},
+                    coords={"time": ("time", t, _attrs("time")), "distance": ("distance", d, _attrs("distance")),
+                            "kind": ("distance", np.asarray(kind), _attrs("kind")),
+                            "component": ("component", list(COMPONENTS)), "axis": ("axis", ["x", "y", "z"]),
+                            "amplitude": ((), float(amplitude), _attrs("amplitude")),
+                            "frequency": ((), float(frequency), _attrs("frequency")),
+                            "soil_depth": ((), float(soil_depth), _attrs("soil_depth"))})
+    for name, arr in (snapshots or {}).items():
+        if name not in VARIABLES:
+            raise ContractError(f"{name!r} is not a run-file variable (dem_warp.output.VARIABLES)")
+        ds[name] = (VARIABLES[name].dims[: np.ndim(arr)], arr, _attrs(name))
+    if broken_bond_position is not None:
+        ds["broken_bond_position"] = (VARIABLES["broken_bond_position"].dims, np.asarray(broken_bond_position).reshape(-1, 3),
+                                      _attrs("broken_bond_position"))
+    for name in ("kind", "component", "axis"):
+        # fixed-length characters on disk, not HDF5 variable-length strings: several vlen string
+        # variables read through dask threads have crashed libnetcdf/HDF5 (a segfault in analyze)
+        ds[name].encoding["dtype"] = "S1"
+    ds.attrs.update({"Conventions": "CF-1.10", "amplitude": float(amplitude), "frequency": float(frequency),
+                     "soil_depth": float(soil_depth)})
+    ds.attrs.update(attrs or {})
+    if check:
+        validate(ds, require_attrs=False)
+    return ds
+
+
+def validate(ds: xr.Dataset, *, require_attrs=True) -> xr.Dataset:
+    """Raise ContractError unless ``ds`` follows the contract: every required variable, each
+    with its dimensions and units, and nothing that VARIABLES does not name."""
+    names = set(ds.variables)
+    for name, v in VARIABLES.items():
+        if name not in names:
+            if v.required:
+                raise ContractError(f"run file lacks {name!r} ({v.long_name})")
+            continue
+        if tuple(ds[name].dims) != v.dims:
+            raise ContractError(f"{name!r} has dims {tuple(ds[name].dims)}, the contract says {v.dims}")
+        if v.units is not None and ds[name].attrs.get("units") != v.units:
+            raise ContractError(f"{name!r} has units {ds[name].attrs.get('units')!r}, the contract says {v.units!r}")
+    unknown = sorted(names - set(VARIABLES))
+    if unknown:
+        raise ContractError(f"variables outside the contract: {unknown} (add them to dem_warp.output.VARIABLES "
+                            "and docs/output.md)")
+    if require_attrs:
+        missing = [a for a in ATTRS if a not in ds.attrs]
+        if missing:
+            raise ContractError(f"run file lacks attributes {missing}")
+    return ds
