@@ -143,17 +143,25 @@ def test_failed_capture_falls_back_to_steps(device, monkeypatch):
         def __exit__(self, *a):
             return False
 
+    fallback_matches_eager(device, monkeypatch, "ScopedCapture", Broken, "stepping without graphs", 40)
+
+
+def fallback_matches_eager(device, monkeypatch, name, replacement, match, steps):
+    """advance() with warp.<name> replaced warns (match), turns graphs off and
+    ends where the eager steps do."""
+    import warp as wp
     out = {}
     for graph in (False, True):
         model, state, solver, c, bonds = scene(device, 0, graph, 2.0 * R * 0.9995)
         if graph:
-            monkeypatch.setattr(wp, "ScopedCapture", Broken)
-            with pytest.warns(RuntimeWarning, match="stepping without graphs"):
-                solver.advance(state, c, bonds, 40)
+            monkeypatch.setattr(wp, name, replacement)
+            with pytest.warns(RuntimeWarning, match=match):
+                solver.advance(state, c, bonds, steps)
             assert solver.graph is False
         else:
-            solver.advance(state, c, bonds, 40)
+            solver.advance(state, c, bonds, steps)
         out[graph] = snapshot(model, state, c)
+    assert out[True]["steps"] == steps
     assert_same(out[False], out[True], device)
 
 
@@ -171,19 +179,8 @@ def test_graph_that_fails_to_instantiate_falls_back_to_steps(device, monkeypatch
             raise RuntimeError("Graph creation error: invalid argument")
         return real(graph, *a, **k)
 
-    out = {}
-    for graph in (False, True):
-        model, state, solver, c, bonds = scene(device, 0, graph, 2.0 * R * 0.9995)
-        if graph:
-            monkeypatch.setattr(wp, "capture_launch", flaky)
-            with pytest.warns(RuntimeWarning, match="graph launch failed"):
-                solver.advance(state, c, bonds, 75)  # 3 graphs of 20 + a remainder of 15
-            assert solver.graph is False and calls["n"] == 3
-        else:
-            solver.advance(state, c, bonds, 75)
-        out[graph] = snapshot(model, state, c)
-    assert out[True]["steps"] == 75
-    assert_same(out[False], out[True], device)
+    fallback_matches_eager(device, monkeypatch, "capture_launch", flaky, "graph launch failed", 75)  # 3 graphs of 20 + 15
+    assert calls["n"] == 3
 
 
 @pytest.mark.parametrize("graph", [False, True])
