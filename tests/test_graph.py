@@ -131,7 +131,6 @@ def test_slot_storage_orders_agree_bitwise_and_checkpoint_between_them(device, h
 
 def test_failed_capture_falls_back_to_steps(device, monkeypatch):
     """Where a graph cannot be captured (a driver without conditional nodes), advance() warns and steps."""
-    import warp as wp
 
     class Broken:
         def __init__(self, *a, **k):
