@@ -152,6 +152,10 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
     xs = state.x.numpy().astype(np.float64)
     keep = xs[:, 2] + radius <= cfg.fill_height
     log(f"prepare: struck off {int((~keep).sum())} particles above {cfg.fill_height:.3f} m")
+    for wall, ids in model.particles_inside_walls(xs).items():  # caught inside a thin closed wall: they would chatter
+        keep[ids] = False
+        log(f"prepare: removed {len(ids)} particle(s) whose centres lay inside the {wall} (ids {ids[:10].tolist()}"
+            f"{' ...' if len(ids) > 10 else ''})")
     arrays = {"x": xs[keep], "v": state.v.numpy()[keep].astype(np.float64), "radius": radius[keep]}
     checkpoint.write_netcdf_atomic(checkpoint.to_dataset(arrays, {
         "kind": "settled bed (prepare, first stage)", "scene": cfg.name, "settle_key": cfg.settle_key(),

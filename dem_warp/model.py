@@ -254,6 +254,33 @@ class Model:
         mesh.points.assign(wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=self.device))
         mesh.refit()
 
+    def particles_inside_walls(self, x) -> dict:
+        """Ids of the particles whose centres x [m], shape [N, 3], lie inside a closed wall.
+
+        A wall is one convex body (one closest-point contact): a particle
+        whose centre has crossed into a thin closed wall (a 5 mm board, 4 mm
+        particles) feels a normal that flips at the mid-plane and chatters
+        for ever.  Tested against the convex hull of each wall's current
+        vertices at its current offset (plates, which enclose no volume, are
+        skipped).  Returns {wall name: ids} for the walls that hold any.
+        """
+        from scipy.spatial import Delaunay, QhullError
+        x = np.asarray(x, float).reshape(-1, 3)
+        offsets = self.wall_data.offset.numpy().astype(float) if self.walls else np.zeros((0, 3))
+        out = {}
+        for k, w in enumerate(self.walls):
+            v = self._meshes[k].points.numpy().astype(float)
+            if np.linalg.matrix_rank(v - v.mean(0), tol=1e-9) < 3:
+                continue
+            try:
+                hull = Delaunay(v)
+            except QhullError:
+                continue
+            ids = np.nonzero(hull.find_simplex(x - offsets[k]) >= 0)[0]
+            if len(ids):
+                out[w.name] = ids
+        return out
+
     def rayleigh_time_step(self) -> float:
         """Smallest Rayleigh time step over the particles [s]."""
         mats = self.material_table.materials

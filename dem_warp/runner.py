@@ -457,6 +457,10 @@ class Run:
         if bar is not None:
             bar.update(self.steps_total - bar.n)
             bar.close()
+        self.inside = {k: len(v) for k, v in self.model.particles_inside_walls(self.state.x.numpy()).items()}
+        if self.inside:
+            self.log(f"run: warning: particle centres inside closed walls at the end: {self.inside} -- they chatter "
+                     "and load the wall's readings (recorded as attribute particles_inside_walls)")
         path = self._write(sample, complete=True, wall=time.perf_counter() - t_wall0)
         if self.ckpt.exists():
             self.ckpt.unlink()
@@ -540,6 +544,7 @@ class Run:
                 "samples_written": n, "wall_seconds": wall, "prepared_file": self.prepared_file,
                 "bond_count_initial": self.bonds.count if self.bonds is not None else 0,
                 "bond_radius": bp.radius if bp else 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "particles_inside_walls": json.dumps(getattr(self, "inside", {})),
                 "scene_json": json.dumps(cfg.to_dict(), sort_keys=True, default=str),
             })
 

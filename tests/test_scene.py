@@ -189,6 +189,8 @@ def test_small_scene_end_to_end_netcdf(tiny_prepared):
     assert ds.particle_position.sizes["snapshot"] == 2
     from dem_warp.output import validate
     validate(ds)  # the contract of dem_warp.output, attributes included
+    import json
+    assert json.loads(ds.attrs["particles_inside_walls"]) == {}  # checked at the end of every run
 
 
 def test_resume_gives_the_uninterrupted_record(tiny_prepared):
@@ -313,3 +315,22 @@ def test_prepare_reuses_the_settled_bed_for_another_dt(tmp_path):
     assert settled_path(a) == settled_path(b) and settled_path(a).exists()
     (xa, aa), (xb, ab) = (checkpoint.load(prepared_path(c)) for c in (a, b))
     assert aa["particle_count"] == ab["particle_count"]
+
+
+def test_prepare_removes_particles_caught_inside_the_board(tmp_path, monkeypatch):
+    """A fill that puts a particle centre inside the board (here: placed there)
+    loses it before bonding, and says which; the 0-moment state holds none."""
+    from dem_warp import factory
+    real = factory.lattice
+
+    def with_one_inside(cfg, rng):
+        x, r = real(cfg, rng)
+        return np.vstack([x, np.asarray(cfg.board_center)[None, :]]), np.append(r, r[0])
+    monkeypatch.setattr(factory, "lattice", with_one_inside)
+    cfg = tiny(tmp_path, ["prepare.settle_time=0.02"])
+    msgs = []
+    path = prepare(cfg, "cpu", progress=False, log=msgs.append)
+    assert any("inside the board" in m for m in msgs)
+    arrays, _ = checkpoint.load(path)
+    from dem_warp.scenebuild import box_distance
+    assert box_distance(arrays["x"].astype(float), cfg.board_center, 0.5 * np.asarray(cfg.board.size)).min() > 0.0

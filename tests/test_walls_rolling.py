@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import dem_warp as dw
+from dem_warp import geometry
 
 from helpers import RIGID_G, builder, floor
 
@@ -120,3 +121,21 @@ def test_history_survives_rebuild_no_creep(device):
     creep = np.linalg.norm(state.x.numpy()[1].astype(float) - x0)
     # with the history reset at every rebuild the sphere creeps ~0.4 mm here
     assert creep < 1e-6
+
+
+def test_particle_inside_a_thin_closed_wall_is_found(device):
+    """A 4 mm particle whose centre sits inside a 5 mm board is reported by id,
+    also after the board has moved; plates (no volume) never hold one."""
+    b = builder({"s": (2600.0, 9.6e6, 0.27), "w": (7865.0, 7e8, 0.35)}, {("s", "s"): (0.25, 0.42, 0.14),
+                                                                       ("s", "w"): (0.51, 0.32, 0.09)})
+    bv, bt = geometry.box([0.05, 0.05, 0.05], [0.0025, 0.025, 0.02])
+    b.add_wall(dw.Wall("board", bv, bt, "w", motion=dw.Motion(kind="velocity", velocity=(1.0, 0, 0))))
+    fv, ft = geometry.plate([0.05, 0.05, 0.0], [0.1, 0, 0], [0, 0.1, 0])
+    b.add_wall(dw.Wall("floor", fv, ft, "w"))
+    x = np.array([[0.0501, 0.05, 0.05], [0.0530, 0.05, 0.05], [0.02, 0.05, 0.004], [0.0501, 0.07, 0.0705]])  # just above the board (top at 0.07)
+    b.add_particles(x, 0.004, "s")
+    model = b.finalize(device)
+    found = model.particles_inside_walls(x)
+    assert list(found) == ["board"] and found["board"].tolist() == [0]  # 3.0 mm off-centre: outside (half 2.5)
+    model.wall_data.offset.assign(np.array([[0.003, 0, 0], [0, 0, 0]], np.float32))  # the board moved 3 mm
+    assert model.particles_inside_walls(x)["board"].tolist() == [1]
