@@ -374,6 +374,21 @@ def bond_kernel(
 # --------------------------------------------------------------------------- forces
 
 
+@wp.func
+def bonded_pair(bonds: BondList, i: int, j: int):
+    """1 when particles i and j share an intact bond (a scan of i's CSR bond entries)."""
+    found = int(0)
+    for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
+        code = bonds.particle_entry[e]
+        b = code / 2
+        partner = bonds.j[b]
+        if code % 2 == 1:
+            partner = bonds.i[b]
+        if partner == j and bonds.active[b] != 0:
+            found = 1
+    return found
+
+
 @wp.kernel
 def force_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -390,6 +405,7 @@ def force_kernel(
     wall_mask: wp.array(dtype=int),
     bonds: BondList,
     use_bonds: int,
+    contact_bonded: int,
     probes: Probes,
     dt: float,
     f_out: wp.array(dtype=wp.vec3),
@@ -436,7 +452,11 @@ def force_kernel(
             dist = wp.length(d)
             rj = particles.radius[j]
             delta = ri + rj - dist
-            if delta > 0.0 and dist > 0.0:
+            overlap = delta > 0.0 and dist > 0.0
+            if overlap and contact_bonded == 0:
+                if bonded_pair(bonds, i, j) != 0:
+                    overlap = False  # the intact bond alone acts (history starts afresh when it breaks)
+            if overlap:
                 n = d / dist
                 pp = pairs[mat_i * material_count + particles.material[j]]
                 r_star = ri * rj / (ri + rj)

@@ -189,6 +189,8 @@ class Run:
         pr.moment_impulse = wp.zeros(max(pr.count, 1), dtype=wp.mat33, device=d)
         self.probes = pr
         self.solver = Solver(model, dt=cfg.dt, probes=pr)
+        if cfg.soil.bonds is not None:
+            self.solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
         b = cfg.soil.bonds
         self.bond_params = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress,
                                        b.critical_shear_stress, b.radius) if b is not None and b.enabled else None

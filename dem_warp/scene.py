@@ -56,6 +56,9 @@ class BondConfig:
     contact_radius_factor: float = q("", 1.05)
     """Pairs closer than factor x (R_i + R_j) at formation are bonded [-]."""
     enabled: bool = True
+    contact_while_bonded: bool = True
+    """Hertz-Mindlin acts between overlapping particles also while their bond is intact (the study's
+    model, "contact forces keep acting alongside bonds"); false: only once the bond has broken."""
 
 
 @dataclass(frozen=True)
@@ -232,6 +235,9 @@ class SceneConfig:
         """Hash of everything the 0-moment state depends on (not the vibration)."""
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity")}
+        if isinstance(keep["soil"].get("bonds"), dict):  # how bonds act in runs does not change the state
+            keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
+                                                     if k != "contact_while_bonded"})
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
             keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}

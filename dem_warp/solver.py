@@ -266,6 +266,9 @@ class Solver:
         # slot storage: slot-major on CUDA (coalesced), particle-major on the CPU (each particle's slots together)
         self.slot_major = bool(model.device.is_cuda)
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
+        self.contact_while_bonded = True
+        """Hertz-Mindlin acts between overlapping bonded particles too (the study's model); False: only
+        once their bond has broken (the pair's tangential history then starts from zero)."""
         self.graph = True if graph is None else bool(graph)
         """advance() replays its steps as captured graphs of graph_unit steps (default on; on CUDA it
         removes the per-step host synchronisation, on the CPU the per-launch Python overhead)."""
@@ -389,7 +392,7 @@ class Solver:
         if c.spare.capacity != c.list.capacity:
             c.spare = c.empty_list(c.list.capacity)
         key = (id(state), id(c), id(c.list), id(c.spare), id(b), b.count, id(self.probes), self.dt, self.damping,
-               c.skin, c.wall_skin)
+               c.skin, c.wall_skin, self.contact_while_bonded)
         hit = self._graphs.get(steps)
         if hit is not None and hit[0] == key:
             return hit[1]
@@ -458,7 +461,7 @@ class Solver:
         wp.launch(K.force_kernel, dim=self._dim(n),
                   inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
                           wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
-                          int(b.count > 0 and not self.half), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
+                          int(b.count > 0 and not self.half), int(self.contact_while_bonded or b.count == 0), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
                           self.half, n, self.chunk, halt],
                   device=d)
         wp.launch(K.integrate_kernel, dim=self._dim(n),

@@ -299,3 +299,44 @@ def test_bond_time_step_bound_is_sharp(device):
     with pytest.raises(dw.ConfigError, match="stability bound"):
         solver.dt = 1.2 * bound
         solver.check_bonds(bonds)
+
+
+@pytest.mark.parametrize("contact_while_bonded", [True, False])
+def test_contact_alongside_an_intact_bond_or_only_after_it_breaks(device, contact_while_bonded):
+    """A free particle bonded to a fixed one with an initial overlap delta_0, at rest, no gravity.
+    With the contact acting alongside the bond (the study's model) Hertz pushes it out until
+        S_n A (delta_0 - delta) = 4/3 E* sqrt(R*) delta^(3/2)
+    (bond tension = Hertz force; restitution damping settles it there).  With the contact off
+    while bonded nothing acts: it stays exactly at rest.  Once the bond is broken the
+    contact acts in both settings."""
+    from scipy.optimize import brentq
+    from dem_warp.materials import Material, effective_youngs
+    d0 = 0.02 * R  # overlap at formation
+    b = builder({"s": SOIL}, {("s", "s"): (0.25, 0.42, 0.14)})
+    b.add_particles([[0, 0, 0]], R, "s", fixed=True)
+    b.add_particles([[2 * R - d0, 0, 0]], R, "s")
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=2e-5, skin=0.4 * R)
+    solver.contact_while_bonded = contact_while_bonded
+    c = solver.contacts(state)
+    p = dw.bond_params(**STUDY)
+    bonds = dw.Bonds.form(model, state, c, p, contact_radius=1.05 * R)
+    assert bonds.count == 1
+    solver.advance(state, c, bonds, 3000)  # ~60 contact periods: the damped oscillation has died out
+    x1 = float(state.x.numpy()[1, 0])
+    if not contact_while_bonded:
+        assert x1 == np.float32(2 * R - d0) and not state.v.numpy().any()
+    else:
+        m = Material("s", *SOIL)
+        es, rs = effective_youngs(m, m), R / 2
+        kb = p.normal_stiffness * p.area
+        delta = brentq(lambda d: kb * (d0 - d) - 4.0 / 3.0 * es * math.sqrt(rs) * d ** 1.5, 0.0, d0)
+        # float32 positions at 8e-3 m: ulp 9e-10 m, against d0 - delta ~ 1e-5 m
+        assert 2 * R - x1 == pytest.approx(delta, rel=2e-3)
+        assert abs(float(state.v.numpy()[1, 0])) < 1e-4
+    # the bond breaks (here: by hand): the contact acts in both settings, pushing the particle out
+    bonds.data.active.fill_(0)
+    v0 = float(state.v.numpy()[1, 0])
+    solver.advance(state, c, bonds, 20)
+    assert float(state.v.numpy()[1, 0]) > v0 + 1e-4
