@@ -9,7 +9,9 @@
 # check: CUDA tests (broadphase + graphs first), 1M bench graphs off/on, quickstart on cuda:0 from the
 #        carried CPU 0-moment state (carry "prepared"), < 8 min
 # check2: CUDA tests of graphs and broadphase (cold compile included), quickstart without sensor on cuda:0
-# design: the study's single-factor design at full scale (13 runs, probes), tarred into $OUT/design.tar
+# design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
+# profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
+# Next session, in this order: check2 (graph tests on CUDA), profile, design (DESIGN_T=520), design again
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
@@ -73,6 +75,10 @@ case "${1:-all}" in
        ( time timeout "${DESIGN_T:-480}" python3 -m dem_warp.cli sweep scenes/study.toml --device cuda:0 --no-progress \
            --resume ${DESIGN_SET:-} ) 2>&1 | filt | tee "$OUT/design.log" | tail -40
        ls -la runs/study prepared | tee -a "$OUT/design.log"
-       tar -cf /tmp/design.tar runs/study && split -b 15M -d /tmp/design.tar "$OUT/design.tar." ;;
+       # run files without snapshots in one tar, the level-0 run whole (8 files of 16 MB come back at most)
+       python3 benchmarks/pack_runs.py runs/study/*.nc --out "$OUT" --keep A10mm_f11Hz_H300mm 2>&1 | tail -1 ;;
+  profile)  # per-kernel times beside the byte model (benchmarks/NOTES.md)
+       ( cd benchmarks && timeout 120 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100;
+         timeout 60 python3 profile_step.py --device cuda:0 --n 1000000 --steps 100 ) 2>&1 | filt | tee "$OUT/profile.txt" ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
