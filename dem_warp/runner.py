@@ -392,12 +392,17 @@ class Run:
                 if stop["flag"] or (self.stop_after is not None and sample >= self.stop_after):
                     raise KeyboardInterrupt
                 k = state.step_count
-                if k < relax_steps:  # sensor growth and relaxation: step by step
-                    solver.step(state, contacts, bonds)
-                    k = state.step_count
-                    acc_t += dt
-                    if k <= grow_steps:
+                if k < relax_steps:  # sensor growth step by step (the mesh changes); the rest in blocks
+                    if k < grow_steps and not cfg.sensor_in_prepare:
+                        solver.step(state, contacts, bonds)
+                        k = state.step_count
+                        acc_t += dt
                         self._grow_sensor(k / grow_steps, k)
+                    else:
+                        n_block = (half_relax_step if k < half_relax_step else relax_steps) - k
+                        solver.advance(state, contacts, bonds, n_block)  # captured graphs, as the vibration
+                        k = state.step_count
+                        acc_t += n_block * dt
                     if k == half_relax_step:
                         self._zero_accumulators()
                         acc_t = 0.0
