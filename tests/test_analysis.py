@@ -138,3 +138,22 @@ def test_open_runs_missing_variable_is_an_error(tmp_path):
     runs = open_runs([tmp_path / "a.nc"])
     with pytest.raises(AttributeError):
         runs.pressure
+
+
+def test_attenuation_figure_labels_every_line():
+    """Each line and marker of the attenuation plot has a legend entry: the points, the fit with
+    its formula and R², the cut-off, the transmission distance (marked extrapolated beyond the data)."""
+    from dem_warp.analysis import figures
+    from dem_warp.analysis.core import fit_attenuation
+    d = np.linspace(0.0, 0.3, 7)
+    p = 50e3 * np.exp(-20 * d) + 20e3 * np.exp(-3 * d)  # reaches 5 kPa at ~0.46 m: beyond the data
+    fit = fit_attenuation(d, p, terms=2)
+    ax = figures.plot_attenuation(d, p, fit, cutoff=5e3, label="run")
+    labels = [h.get_label() for h in ax.get_lines()]
+    assert labels[0] == "run"
+    assert any(lb.startswith("fit: p = ") and "R² = " in lb for lb in labels)
+    assert "cut-off 5 kPa" in labels
+    td = [lb for lb in labels if lb.startswith("transmission distance")]
+    assert len(td) == 1 and td[0].endswith("(extrapolated)")
+    assert float(td[0].split()[2]) == pytest.approx(fit.transmission(5e3).value * 1000, abs=0.5)
+    figures._plt().close("all")

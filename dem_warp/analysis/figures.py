@@ -32,18 +32,36 @@ def plot_pressure(ds, distances=None, ax=None, kpa=True):
     return ax
 
 
-def plot_attenuation(distance, peak, fit=None, cutoff=5e3, ax=None, label=None):
-    """Peak pressure versus distance with the fitted curve and the cut-off line."""
+def _fit_label(fit):
+    c = fit.coefficients
+    terms = " + ".join(f"{c[2 * k] / 1e3:.3g} e^(-{c[2 * k + 1]:.3g} L)" for k in range(fit.terms))
+    return f"fit: p = {terms} kPa (L in m), R² = {fit.r2:.5f}"
+
+
+def plot_attenuation(distance, peak, fit=None, cutoff=5e3, ax=None, label=None, transmission=None):
+    """Peak pressure versus distance L [mm] with the fitted sum of exponentials (formula and R² in the
+    legend), the cut-off line and the effective transmission distance (drawn out to it when it lies
+    beyond the measured distances, and labelled extrapolated)."""
     plt = _plt()
     ax = ax or plt.subplots(figsize=(5, 3.5))[1]
     d = np.asarray(distance, float)
     y = np.asarray(peak, float)
-    line = ax.plot(d * 1000, y / 1e3, "o", ms=4, label=label)[0]
+    line = ax.plot(d * 1000, y / 1e3, "o", ms=4, label=label or "peak pressure")[0]
+    td = None
     if fit is not None:
-        xx = np.linspace(0, d.max() * 1.05, 200)
-        ax.plot(xx * 1000, fit.curve(xx) / 1e3, "-", color=line.get_color(), lw=1)
-    ax.axhline(cutoff / 1e3, color="k", ls="--", lw=0.8)
-    ax.set_xlabel("vibration distance [mm]")
+        td = transmission if transmission is not None else fit.transmission(cutoff)
+        x_end = max(d.max() * 1.05, td.value * 1.05 if td.reached else 0.0)
+        xx = np.linspace(0, x_end, 300)
+        ax.plot(xx * 1000, fit.curve(xx) / 1e3, "-", color=line.get_color(), lw=1, label=_fit_label(fit))
+        if td.reached:
+            extra = td.value > d.max()
+            ax.plot([td.value * 1000], [cutoff / 1e3], "x", color=line.get_color(), ms=7, mew=1.5,
+                    label=f"transmission distance {td.value * 1000:.0f} mm" + (" (extrapolated)" if extra else ""))
+        else:
+            ax.plot([], [], " ", label=f"transmission distance: {td.reason}")
+    if not any(getattr(h, "get_label", lambda: "")() == f"cut-off {cutoff / 1e3:g} kPa" for h in ax.get_lines()):
+        ax.axhline(cutoff / 1e3, color="k", ls="--", lw=0.8, label=f"cut-off {cutoff / 1e3:g} kPa")
+    ax.set_xlabel("vibration distance L [mm]")
     ax.set_ylabel("peak pressure [kPa]")
     ax.grid(alpha=0.3)
     return ax

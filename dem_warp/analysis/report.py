@@ -49,7 +49,7 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     fits = []
     groups = tab.groupby(["amplitude", "frequency", "soil_depth"])
     plt = figures._plt()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(9.5, 4.5))
     for (a, f, h), g in groups:
         g = g.groupby("distance", as_index=False)["peak_pressure_Pa"].mean()
         row = dict(amplitude_m=a, frequency_Hz=f, soil_depth_m=h, points=len(g))
@@ -58,14 +58,16 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
             td = fit.transmission(cutoff)
             row.update(r2=fit.r2, transmission_distance_m=td.value, reached=td.reached, note=td.reason,
                        **{f"{'ab'[k % 2]}{k // 2 + 1}": v for k, v in enumerate(fit.coefficients)})
-            figures.plot_attenuation(g.distance.values, g.peak_pressure_Pa.values, fit, cutoff, ax=ax,
+            figures.plot_attenuation(g.distance.values, g.peak_pressure_Pa.values, fit, cutoff, ax=ax, transmission=td,
                                      label=f"A={a * 1000:g} mm f={f:g} Hz H={h * 1000:g} mm")
         fits.append(row)
     fits = pd.DataFrame(fits)
     fits.to_csv(out / "attenuation.csv", index=False)
-    ax.legend(fontsize=6)
+    ax.set_yscale("log")  # the near field spans decades above the far field and the cut-off
+    ax.set_title("peak pressure against vibration distance: sum-of-exponentials fits", fontsize=9)
+    ax.legend(fontsize=5.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
-    fig.savefig(out / "attenuation.png", dpi=130)
+    fig.savefig(out / "attenuation.png", dpi=130, bbox_inches="tight")
     plt.close(fig)
     # spectra at the distance nearest to spectrum_distance
     rows = []
