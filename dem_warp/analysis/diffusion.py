@@ -23,7 +23,8 @@ import numpy as np
 
 def diffusion_angle(snapshot, plane="vertical", *, origin=None, half_thickness=None, reach=None, threshold=None,
                     quantile=0.7, bins=8, return_lines=False):
-    """Opening angle [deg] of the strongly loaded region ahead of the board.
+    """Angle [deg] between the two lines that divide strongly from weakly loaded particles ahead of
+    the board (>= 0; with return_lines, ``converging`` says when the region narrows instead of opening).
 
     snapshot: Dataset with ``particle_position`` (particle, axis) [m] and
     ``particle_contact_force`` (particle) [N]: the sum of the magnitudes of
@@ -80,8 +81,10 @@ def diffusion_angle(snapshot, plane="vertical", *, origin=None, half_thickness=N
     up, lo = np.array(up), np.array(lo)
     su, iu = np.polyfit(up[:, 0], up[:, 1], 1)
     sl, il = np.polyfit(lo[:, 0], lo[:, 1], 1)
-    angle = math.degrees(math.atan(su) - math.atan(sl))
+    opening = math.degrees(math.atan(su) - math.atan(sl))
+    angle = abs(opening)  # the angle between the two dividing lines, >= 0
     if return_lines:
         return angle, {"upper": (su, iu), "lower": (sl, il), "threshold": thr, "origin": origin, "plane": plane,
+                       "converging": opening < 0,
                        "upper_points": up, "lower_points": lo}
     return angle

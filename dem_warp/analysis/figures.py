@@ -67,15 +67,20 @@ def plot_attenuation(distance, peak, fit=None, cutoff=5e3, ax=None, label=None, 
     return ax
 
 
-def plot_spectrum(spectrum, peaks=None, ax=None, fmax=100.0):
+def plot_spectrum(spectrum, peaks=None, ax=None, fmax=100.0, label=None, label_peaks=3):
+    """Amplitude spectrum [kPa] against frequency [Hz]; ``peaks`` (spectral_peaks) marked, the
+    ``label_peaks`` largest annotated with their frequency; ``label`` names the channel in the legend."""
     plt = _plt()
     ax = ax or plt.subplots(figsize=(5, 3.5))[1]
     f = spectrum["frequency"].values
     m = f <= fmax
-    ax.plot(f[m], spectrum.values[m] / 1e3, lw=1)
+    line = ax.plot(f[m], spectrum.values[m] / 1e3, lw=1, label=label)[0]
     if peaks is not None and len(peaks):
         pk = peaks[peaks.frequency <= fmax]
-        ax.plot(pk.frequency, pk.amplitude / 1e3, "v", color="r", ms=5)
+        ax.plot(pk.frequency, pk.amplitude / 1e3, "v", color=line.get_color(), ms=4)
+        for _, row in pk.nlargest(label_peaks, "amplitude").iterrows():
+            ax.annotate(f"{row.frequency:.1f} Hz", (row.frequency, row.amplitude / 1e3), textcoords="offset points",
+                        xytext=(3, 3), fontsize=6, color=line.get_color())
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("amplitude [kPa]")
     ax.grid(alpha=0.3)
@@ -98,13 +103,19 @@ def plot_section(snapshot, plane="vertical", lines=None, ax=None, half_thickness
     sel = np.abs(x[:, cut] - origin[cut]) <= ht
     mag = f[sel]
     sc = ax.scatter(x[sel, 0] * 1000, x[sel, lat] * 1000, c=mag, s=8, cmap="viridis")
-    ax.quiver(x[sel, 0] * 1000, x[sel, lat] * 1000, v[sel, 0], v[sel, lat], color="0.3", scale=scale, width=0.002)
+    q = ax.quiver(x[sel, 0] * 1000, x[sel, lat] * 1000, v[sel, 0], v[sel, lat], color="0.3", scale=scale, width=0.002)
+    vmax = float(np.max(np.hypot(v[sel, 0], v[sel, lat]))) if sel.any() else 0.0
+    if vmax > 0:
+        key = float(f"{vmax / 2:.1g}")  # a round speed near half the largest
+        ax.quiverkey(q, 0.78, -0.17, key, f"velocity {key:g} m/s", labelpos="E", fontproperties={"size": 7})
     plt.colorbar(sc, ax=ax, label="contact force [N]")
     if lines:
         xx = np.linspace(0, x[sel, 0].max() - origin[0], 50)
-        for key in ("upper", "lower"):
-            s, i = lines[key]
-            ax.plot((origin[0] + xx) * 1000, (origin[lat] + i + s * xx) * 1000, "r-", lw=1.2)
+        for key_, name in (("upper", "upper"), ("lower", "lower")):
+            s, i = lines[key_]
+            ax.plot((origin[0] + xx) * 1000, (origin[lat] + i + s * xx) * 1000, "r-", lw=1.2,
+                    label=f"{name} dividing line (slope {np.degrees(np.arctan(s)):+.1f}°)")
+        ax.legend(fontsize=6, loc="lower right")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel(("z" if plane == "vertical" else "y") + " [mm]")
     ax.set_aspect("equal")

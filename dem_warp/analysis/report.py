@@ -83,8 +83,11 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
         exc = float(runs.frequency.sel(run=r))
         rows.append(dict(run=r, distance_m=d, excitation_Hz=exc, dominant_Hz=fr, dominant_amplitude_Pa=am,
                          ratio=fr / exc if exc else np.nan, peaks=len(spectral_peaks(sp))))
-        figures.plot_spectrum(sp, spectral_peaks(sp), ax=ax)
+        figures.plot_spectrum(sp, spectral_peaks(sp), ax=ax, label=f"{r} at {d * 1000:.0f} mm")
     pd.DataFrame(rows).to_csv(out / "spectra.csv", index=False)
+    ax.set_title(f"pressure spectra at the channel nearest {spectrum_distance * 1000:.0f} mm", fontsize=9)
+    if rows:
+        ax.legend(fontsize=5.5)
     fig.tight_layout()
     fig.savefig(out / "spectra.png", dpi=130)
     plt.close(fig)
@@ -115,6 +118,8 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
             try:
                 ang, lines = diffusion_angle(snap, plane, return_lines=True)
                 row[f"{plane}_angle_deg"] = ang
+                if lines.get("converging"):
+                    row[f"{plane}_note"] = "the dividing lines converge ahead of the board"
                 fig, ax = plt.subplots(figsize=(7, 4))
                 figures.plot_section(snap, plane, lines, ax=ax)
                 ax.set_title(f"{f.stem}: {plane} section, diffusion angle {ang:.1f} deg", fontsize=8)
