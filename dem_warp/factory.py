@@ -115,7 +115,9 @@ def packing_fraction(cfg: SceneConfig, x, radius) -> float:
 def check_bond_step(cfg: SceneConfig, z: int = 6):
     """Fail early (before settling) when dt exceeds the bond stability bound
     for z = 6 bonds on a particle, the fewest a settled bonded bed gives its
-    most bonded particles; the exact check follows bond formation."""
+    most bonded particles; the exact check follows bond formation.  Returns
+    the bound for the most bonds any packing of equal spheres can give one
+    particle (worst_bond_count) [s], None without bonds."""
     b = cfg.soil.bonds
     if b is None or not b.enabled:
         return
@@ -129,6 +131,14 @@ def check_bond_step(cfg: SceneConfig, z: int = 6):
     if cfg.dt > bound:
         raise ConfigError("time.dt", cfg.dt, f"must not exceed {bound:.4g} s, the stability bound of these bonds for "
                           f"{z} bonds on a particle (docs/physics.md)")
+    return bond_time_step_bound(p, m, r, worst_bond_count(b.contact_radius_factor))
+
+
+def worst_bond_count(contact_radius_factor: float) -> int:
+    """Most bonds a sphere among equal spheres can form within contact_radius_factor x 2R of its centre
+    without overlaps: 12 (the kissing number), 13 from a factor of 1.045 on (the thirteen-spheres problem:
+    13 unit spheres fit around one at a centre distance of 2 x 1.0448)."""
+    return 13 if contact_radius_factor >= 1.045 else 12
 
 
 def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
@@ -169,7 +179,11 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path."""
     device = wp.get_device(device)
     t_wall = time.perf_counter()
-    check_bond_step(cfg)
+    worst = check_bond_step(cfg)
+    if worst is not None and cfg.dt > worst:
+        log(f"prepare: note: dt = {cfg.dt:.4g} s exceeds {worst:.4g} s, the bond stability bound for the most bonds a "
+            f"packing of equal spheres can give one particle ({worst_bond_count(cfg.soil.bonds.contact_radius_factor)}); "
+            "if the settled bed holds such a particle the bonding step refuses this dt (the settled bed is kept)")
     stage = settled_path(cfg)
     if stage.exists():
         arrays, sattrs = checkpoint.load(stage)

@@ -82,6 +82,26 @@ def is_complete(path) -> bool:
         return False
 
 
+def _scene_difference(path, cfg: SceneConfig) -> str:
+    """Dotted keys in which the scene recorded in run file ``path`` differs from ``cfg`` ('' if none)."""
+    try:
+        with xr.open_dataset(path) as ds:
+            old = json.loads(ds.attrs.get("scene_json", "{}"))
+    except (OSError, ValueError):
+        return ""
+    new = json.loads(json.dumps(cfg.to_dict(), sort_keys=True, default=str))
+    keys = []
+
+    def walk(a, b, prefix):
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b)):
+                walk(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
+        elif a != b and prefix != "source":
+            keys.append(prefix)
+    walk(old, new, "")
+    return ", ".join(keys[:6]) + (" ..." if len(keys) > 6 else "")
+
+
 def check_writable(path):
     """Create the output folder and make sure a file can be written there, before any computing."""
     path = Path(path)
@@ -317,7 +337,9 @@ class Run:
                 self.log(f"run: {self.out} is already complete; nothing to do")
                 return self.out
             if not force:
-                raise OutputError(f"{self.out} holds a complete run; pass --force (force=True) to recompute it, "
+                diff = _scene_difference(self.out, self.cfg)
+                what = f"of a different scene (differs in {diff})" if diff else "of this scene"
+                raise OutputError(f"{self.out} holds a complete run {what}; pass --force (force=True) to recompute it, "
                                   "or write elsewhere with --out")
         check_writable(self.out)
         with RunLock(self.out):

@@ -200,3 +200,18 @@ def test_dry_run_estimate_is_particles_times_steps_over_the_recorded_rate(tmp_pa
     seen = set()
     assert estimate_wall(cfg, "cpu", seen) == pytest.approx(n * (run_steps + prep_steps) / RATE["cpu"])
     assert estimate_wall(cfg, "cuda", seen) == pytest.approx(n * run_steps / RATE["cuda"])  # prepared once only
+
+
+def test_complete_output_of_another_scene_names_the_difference(tmp_path):
+    """Same factor values, other geometry: the run file name is the same, and the refusal says what differs."""
+    import json
+    out = complete_file(tmp_path / "runs" / "done.nc")
+    import xarray as xr
+    with xr.open_dataset(out) as ds:
+        ds = ds.load()
+    ds.attrs["scene_json"] = json.dumps(tiny(tmp_path, ["bin.size=[0.18, 0.08, 0.10]"]).to_dict(), sort_keys=True,
+                                        default=str)
+    ds.to_netcdf(out)
+    run = Run(tiny(tmp_path), "cpu", out=out, progress=False, log=lambda m: None)
+    with pytest.raises(OutputError, match=r"different scene \(differs in bin.size"):
+        run.execute()

@@ -334,3 +334,21 @@ def test_prepare_removes_particles_caught_inside_the_board(tmp_path, monkeypatch
     arrays, _ = checkpoint.load(path)
     from dem_warp.scenebuild import box_distance
     assert box_distance(arrays["x"].astype(float), cfg.board_center, 0.5 * np.asarray(cfg.board.size)).min() > 0.0
+
+
+def test_prepare_notes_a_dt_above_the_worst_case_bond_bound(tmp_path):
+    """Before settling, prepare names the bound for the most bonds a packing of equal spheres can
+    give one particle: 12 (kissing number), 13 within 1.045 x 2R (the thirteen-spheres problem)."""
+    from dem_warp.factory import check_bond_step, worst_bond_count
+    from dem_warp.solver import bond_params, bond_time_step_bound
+    assert worst_bond_count(1.0) == 12 and worst_bond_count(1.044) == 12 and worst_bond_count(1.05) == 13
+    cfg = tiny(tmp_path, ["prepare.settle_time=0.01"])
+    b = cfg.soil.bonds
+    m = cfg.materials[cfg.soil.material].density * 4.0 / 3.0 * np.pi * cfg.soil.radius ** 3
+    worst = bond_time_step_bound(bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress,
+                                             b.critical_shear_stress, b.radius), m, cfg.soil.radius, 13)
+    assert check_bond_step(cfg) == pytest.approx(worst) and worst < cfg.dt  # the tiny scene's 3e-5 s exceeds it
+    msgs = []
+    prepare(cfg, "cpu", progress=False, log=msgs.append)
+    note = [x for x in msgs if "most bonds a packing" in x]
+    assert len(note) == 1 and f"{worst:.4g}" in note[0] and "(13)" in note[0]
