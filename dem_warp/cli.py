@@ -24,10 +24,29 @@ def _scene_args(p):
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _init_warp(quiet_cuda: bool):
+    """wp.init(); with quiet_cuda, the native library's 'could not find the CUDA driver' warning (printed to
+    file descriptor 2) is kept off the terminal of a CPU run, where it means nothing."""
+    import os
+    import warp as wp
+    if not quiet_cuda:
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _device(name):
     """The warp device to use; a name that is not a device here is a one-line error naming those that are."""
     import warp as wp
-    wp.init()
+    _init_warp(quiet_cuda=(name == "cpu"))
     if not name:
         return "cuda:0" if wp.is_cuda_available() else "cpu"
     names = [d.alias for d in wp.get_devices()]

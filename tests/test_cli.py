@@ -215,3 +215,11 @@ def test_complete_output_of_another_scene_names_the_difference(tmp_path):
     run = Run(tiny(tmp_path), "cpu", out=out, progress=False, log=lambda m: None)
     with pytest.raises(OutputError, match=r"different scene \(differs in bin.size"):
         run.execute()
+
+
+def test_cpu_run_does_not_show_the_cuda_driver_warning(tmp_path):
+    """`--device cpu` on a machine without a GPU: no 'CUDA driver' warning from Warp's native library."""
+    out = complete_file(tmp_path / "done.nc")
+    rc, _, err = cli("run", str(QUICKSTART), "--device", "cpu", "--out", str(out), "--no-progress")
+    assert rc == 2 and "complete run" in err  # Warp was initialised (the device was checked), then refused
+    assert "CUDA driver" not in err
