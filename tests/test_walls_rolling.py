@@ -139,3 +139,25 @@ def test_particle_inside_a_thin_closed_wall_is_found(device):
     assert list(found) == ["board"] and found["board"].tolist() == [0]  # 3.0 mm off-centre: outside (half 2.5)
     model.wall_data.offset.assign(np.array([[0.003, 0, 0], [0, 0, 0]], np.float32))  # the board moved 3 mm
     assert model.particles_inside_walls(x)["board"].tolist() == [1]
+
+
+def test_rolling_torque_follows_the_own_spin_convention(device):
+    """EDEM's constant directional torque (docs/physics.md): each particle of a contact gets
+    |tau_r| = mu_r F_n l_i (l_i = R_i - delta/2, its own lever) whatever its partner's spin.
+    Two equal spheres spinning alike: LIGGGHTS' cdt (relative spin, R* = R/2) would give none."""
+    from dem_warp.materials import Material, effective_youngs
+    R, d, mu_r = 0.004, 1e-5, 0.14
+    soil = (2600.0, 9.6e6, 0.27)
+    b = builder({"s": soil}, {("s", "s"): (0.25, 0.42, mu_r)})
+    b.add_particles([[0, 0, 0], [2 * R - d, 0, 0]], R, "s", fixed=True)
+    model = b.finalize(device)
+    state = model.state()
+    state.omega.assign(np.array([[0, 0, 3.0], [0, 0, 3.0]], np.float32))  # the same spin: relative spin 0
+    solver = dw.Solver(model, dt=1e-6)
+    c = solver.contacts(state)
+    solver.step(state, c)
+    m = Material("s", *soil)
+    f_n = 4.0 / 3.0 * effective_youngs(m, m) * math.sqrt(R / 2) * d ** 1.5  # Hertz; at rest: no damping
+    expected = mu_r * f_n * (R - 0.5 * d)
+    # float32 overlap d at x = 8e-3 m: ulp 9.3e-10 m -> d to 1e-4, F ~ d^1.5 to 1.5e-4
+    np.testing.assert_allclose(state.rolling.numpy(), [expected, expected], rtol=5e-4)
