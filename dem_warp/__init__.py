@@ -10,3 +10,6 @@ from .model import Model, ModelBuilder, Motion, State, Wall  # noqa: E402,F401
 from .solver import Bonds, Contacts, Solver, bond_params  # noqa: E402,F401
 
 __version__ = "0.1.0"
+
+__all__ = ["geometry", "ConfigError", "Interaction", "Material", "rayleigh_time_step", "Model", "ModelBuilder",
+           "Motion", "State", "Wall", "Bonds", "Contacts", "Solver", "bond_params", "__version__"]

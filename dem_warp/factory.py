@@ -19,7 +19,6 @@ time (see :mod:`dem_warp.runner`).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -29,8 +28,8 @@ import warp as wp
 from . import checkpoint
 from .model import ModelBuilder
 from .scene import SceneConfig
-from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x
-from .solver import Bonds, Solver, bond_params
+from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x, scene_bond_params
+from .solver import Bonds, Solver
 
 
 def prepared_path(cfg: SceneConfig) -> Path:
@@ -126,7 +125,7 @@ def check_bond_step(cfg: SceneConfig, z: int = 6):
     rho = cfg.materials[cfg.soil.material].density
     r = cfg.soil.radius * (1 - cfg.soil.radius_spread)
     m = rho * 4.0 / 3.0 * math.pi * r**3
-    p = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress, b.critical_shear_stress, b.radius)
+    p = scene_bond_params(cfg)
     bound = bond_time_step_bound(p, m, r, z)
     if cfg.dt > bound:
         raise ConfigError("time.dt", cfg.dt, f"must not exceed {bound:.4g} s, the stability bound of these bonds for "
@@ -201,9 +200,8 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     state.clear_motion()
     bonds = None
     b = cfg.soil.bonds
-    if b is not None and b.enabled:
-        params = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress, b.critical_shear_stress,
-                             b.radius)
+    params = scene_bond_params(cfg)
+    if params is not None:
         solver.rebuild(state, contacts)
         bonds = Bonds.form(model, state, contacts, params, contact_radius=b.contact_radius_factor * model.radius_np,
                            materials=[model.material_table.id(cfg.soil.material)])

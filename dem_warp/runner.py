@@ -50,8 +50,8 @@ from . import kernels as K
 from .errors import OutputError
 from .factory import build_model, prepare, prepared_path
 from .scene import SceneConfig, load_scene
-from .scenebuild import cylinder_distance_x
-from .solver import Solver, bond_params
+from .scenebuild import cylinder_distance_x, scene_bond_params
+from .solver import Solver
 
 
 
@@ -211,9 +211,7 @@ class Run:
         self.solver = Solver(model, dt=cfg.dt, probes=pr)
         if cfg.soil.bonds is not None:
             self.solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
-        b = cfg.soil.bonds
-        self.bond_params = bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress,
-                                       b.critical_shear_stress, b.radius) if b is not None and b.enabled else None
+        self.bond_params = scene_bond_params(cfg)
         # walls may differ from the preparation (the sensor is added last): pad the wall history
         nw = max(len(model.walls), 1)
         ws = np.asarray(arrays["wall_shear"]).reshape(model.particle_count, -1, 3)

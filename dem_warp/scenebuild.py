@@ -94,3 +94,14 @@ def cylinder_distance_x(x, center, radius, length):
     outside = np.hypot(np.maximum(dx, 0), np.maximum(dr, 0))
     inside = np.minimum(np.maximum(dx, dr), 0.0)
     return outside + inside
+
+
+def scene_bond_params(cfg: SceneConfig):
+    """The scene's bond parameters (soil.bonds) as BondParams, or None without enabled bonds: the one
+    place a scene's bonds become the solver's (validated by the scene already, and by bond_params)."""
+    from .solver import bond_params
+    b = cfg.soil.bonds
+    if b is None or not b.enabled:
+        return None
+    return bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress, b.critical_shear_stress,
+                       b.radius)
