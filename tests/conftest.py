@@ -27,3 +27,14 @@ def rng():
 
 # float32 kernels: relative resolution of one number
 F32_EPS = float(np.finfo(np.float32).eps)
+
+
+@pytest.fixture(scope="module")
+def tiny_prepared(tmp_path_factory):
+    """The tiny scene (tests/scenes.py) prepared once per module: (tmp, cfg, path)."""
+    from dem_warp.factory import prepare
+    from scenes import tiny
+    tmp = tmp_path_factory.mktemp("tiny")
+    cfg = tiny(tmp)
+    path = prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    return tmp, cfg, path

@@ -223,3 +223,20 @@ def test_cpu_run_does_not_show_the_cuda_driver_warning(tmp_path):
     rc, _, err = cli("run", str(QUICKSTART), "--device", "cpu", "--out", str(out), "--no-progress")
     assert rc == 2 and "complete run" in err  # Warp was initialised (the device was checked), then refused
     assert "CUDA driver" not in err
+
+
+def test_cli_reports_bad_input_and_lists_the_design(capsys):
+    from dem_warp.cli import main
+    rc = main(["run", str(QUICKSTART), "--device", "cpu", "--set", "sensor.distance=0.5"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "sensor.distance = 0.5" in err
+    rc = main(["sweep", str(QUICKSTART), "--dry-run"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    out = [ln for ln in lines if " -> " in ln]
+    # single-factor design: 5 + 5 + 5 levels, the shared centre point once
+    assert rc == 0 and len(out) == 13
+    assert all("(~" in ln for ln in out) and lines[-1].startswith("design: 13 runs, ~")
+    rc = main(["sweep", str(QUICKSTART), "--dry-run", "--distances", "--factors", "frequency"])
+    out = [ln for ln in capsys.readouterr().out.strip().splitlines() if " -> " in ln]
+    # physical sensor at every design distance beyond the board's travel + a particle diameter
+    assert len(out) == 5 * 4  # 30, 60, 100, 140 mm (0 is the board face)

@@ -1,0 +1,138 @@
+"""The particle factory: fill, settle, strike off, relax, bond -- the 0-moment state (dem_warp.factory)."""
+import numpy as np
+import pytest
+import xarray as xr
+
+from dem_warp import checkpoint
+from dem_warp.errors import ConfigError
+from dem_warp.factory import prepare, prepared_path
+from dem_warp.runner import Run
+
+from scenes import tiny
+
+
+def test_factory_fill_height_packing_and_reload(tiny_prepared):
+    tmp, cfg, path = tiny_prepared
+    assert path == prepared_path(cfg)
+    arrays, attrs = checkpoint.load(path)
+    x, r = arrays["x"].astype(float), arrays["radius"]
+    top = float(np.max(x[:, 2] + r))
+    # the surface lies within one particle diameter below the fill height, never above
+    assert cfg.fill_height - 2 * cfg.soil.radius <= top <= cfg.fill_height + 1e-6
+    # a gravity-settled monodisperse bed: between simple cubic (0.52) less wall effects and random close (0.64)
+    assert 0.42 <= attrs["packing_fraction"] <= 0.64
+    assert np.all(arrays["v"] == 0) and np.all(arrays["omega"] == 0)
+    assert attrs["bond_count"] > attrs["particle_count"]  # bonded soil, more than 2 bonds a particle
+    # reload is bit-identical
+    again, _ = checkpoint.load(path)
+    for k in ("x", "nbr_index", "nbr_shear", "bond_pairs", "bond_fn"):
+        np.testing.assert_array_equal(arrays[k], again[k])
+
+
+def test_prepare_keeps_the_bed_when_the_formed_bonds_refuse_dt(tmp_path):
+    """The exact bond check (z_max bonds on one particle) can only follow
+    settling; a dt it refuses must not throw the settled bed away: prepare
+    saves the 0-moment state, records the bound, then raises naming the file.
+    Bond stiffness chosen so the early check (z = 6) passes with 10 % margin:
+    bound ~ 1/sqrt(S z), so any particle with z >= 8 bonds gives
+    bound(z) = 1.1 dt sqrt(6/z) < dt."""
+    from dem_warp.factory import check_bond_step
+    from dem_warp.solver import bond_params, bond_time_step_bound
+    cfg = tiny(tmp_path)
+    b = cfg.soil.bonds
+    rho = cfg.materials[cfg.soil.material].density
+    m = rho * 4.0 / 3.0 * np.pi * cfg.soil.radius ** 3
+    bound6 = bond_time_step_bound(bond_params(b.normal_stiffness, b.shear_stiffness, 1e7, 1e7, b.radius), m,
+                                  cfg.soil.radius, 6)
+    scale = (bound6 / (1.1 * cfg.dt)) ** 2
+    cfg = tiny(tmp_path, ["soil.bonds.contact_radius_factor=1.19",  # bonds up to 2.38 R: more per particle
+                          f"soil.bonds.normal_stiffness={b.normal_stiffness * scale}",
+                          f"soil.bonds.shear_stiffness={b.shear_stiffness * scale}"])
+    check_bond_step(cfg)  # passes before settling
+    with pytest.raises(ConfigError, match="time.dt") as e:
+        prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    path = prepared_path(cfg)
+    assert str(path) in str(e.value) and "saved" in str(e.value)
+    arrays, attrs = checkpoint.load(path)
+    assert attrs["max_bonds_per_particle"] >= 8
+    assert attrs["bond_dt_bound"] < cfg.dt
+    assert attrs["bond_count"] == len(arrays["bond_pairs"]) > 0
+
+
+def test_sensor_settled_with_the_bed_touches_it(tmp_path):
+    """sensor.insertion = "prepare": the sensor is in the bin while the soil
+    settles, so the 0-moment state is per depth and distance, no particle
+    centre lies inside it, and its zeroing window reads the soil resting on
+    it (a static offset > 0) -- where the default insertion may leave its
+    face touching nothing."""
+    from dem_warp.scenebuild import cylinder_distance_x
+    cfg = tiny(tmp_path, ["sensor.insertion='prepare'", "time.duration=0.05", "output.snapshot_cycle=-1"])
+    path = prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    assert path == prepared_path(cfg) and "-L40mm-" in path.name
+    assert cfg.preparation_key() != tiny(tmp_path, ["sensor.insertion='prepare'", "sensor.distance=0.05"]).preparation_key()
+    arrays, attrs = checkpoint.load(path)
+    assert "sensor" in attrs["wall_names"].split(",")
+    d = cylinder_distance_x(arrays["x"].astype(float), cfg.sensor_center(), 0.5 * cfg.sensor.diameter, cfg.sensor.thickness)
+    assert d.min() > 0.0
+    msgs = []
+    ds = xr.open_dataset(Run(cfg, "cpu", out=tmp_path / "r.nc", progress=False, log=msgs.append).execute())
+    assert ds.attrs["removed_particles"] == 0 and ds.attrs["bond_count_initial"] == attrs["bond_count"]
+    assert float(ds.pressure_offset.sel(distance=cfg.sensor.distance)) > 0.0
+    assert not any("no particle touches" in m for m in msgs)
+
+
+def test_prepare_reuses_the_settled_bed_for_another_dt(tmp_path):
+    """Stage one (fill, settle, strike off) is saved and keyed by what it depends on:
+    with prepare.settle_dt set, another time.dt or bond stiffness reuses it, and
+    redoes only the relaxation and the bonding."""
+    from dem_warp.factory import settled_path
+    base = ["prepare.settle_dt=6e-5"]
+    a, b = tiny(tmp_path, base), tiny(tmp_path, base + ["time.dt=2.5e-5", "soil.bonds.normal_stiffness=5e8"])
+    assert a.settle_key() == b.settle_key() and a.preparation_key() != b.preparation_key()
+    assert tiny(tmp_path, ["prepare.settle_dt=5e-5"]).settle_key() != a.settle_key()
+    logs = {}
+    for name, cfg in (("a", a), ("b", b)):
+        logs[name] = []
+        prepare(cfg, "cpu", progress=False, log=logs[name].append)
+    assert any("saved the settled bed" in m for m in logs["a"])
+    assert any("using the settled bed" in m for m in logs["b"]) and not any("settled for" in m for m in logs["b"])
+    assert settled_path(a) == settled_path(b) and settled_path(a).exists()
+    (xa, aa), (xb, ab) = (checkpoint.load(prepared_path(c)) for c in (a, b))
+    assert aa["particle_count"] == ab["particle_count"]
+
+
+def test_prepare_removes_particles_caught_inside_the_board(tmp_path, monkeypatch):
+    """A fill that puts a particle centre inside the board (here: placed there)
+    loses it before bonding, and says which; the 0-moment state holds none."""
+    from dem_warp import factory
+    real = factory.lattice
+
+    def with_one_inside(cfg, rng):
+        x, r = real(cfg, rng)
+        return np.vstack([x, np.asarray(cfg.board_center)[None, :]]), np.append(r, r[0])
+    monkeypatch.setattr(factory, "lattice", with_one_inside)
+    cfg = tiny(tmp_path, ["prepare.settle_time=0.02"])
+    msgs = []
+    path = prepare(cfg, "cpu", progress=False, log=msgs.append)
+    assert any("inside the board" in m for m in msgs)
+    arrays, _ = checkpoint.load(path)
+    from dem_warp.scenebuild import box_distance
+    assert box_distance(arrays["x"].astype(float), cfg.board_center, 0.5 * np.asarray(cfg.board.size)).min() > 0.0
+
+
+def test_prepare_notes_a_dt_above_the_worst_case_bond_bound(tmp_path):
+    """Before settling, prepare names the bound for the most bonds a packing of equal spheres can
+    give one particle: 12 (kissing number), 13 within 1.045 x 2R (the thirteen-spheres problem)."""
+    from dem_warp.factory import check_bond_step, worst_bond_count
+    from dem_warp.solver import bond_params, bond_time_step_bound
+    assert worst_bond_count(1.0) == 12 and worst_bond_count(1.044) == 12 and worst_bond_count(1.05) == 13
+    cfg = tiny(tmp_path, ["prepare.settle_time=0.01"])
+    b = cfg.soil.bonds
+    m = cfg.materials[cfg.soil.material].density * 4.0 / 3.0 * np.pi * cfg.soil.radius ** 3
+    worst = bond_time_step_bound(bond_params(b.normal_stiffness, b.shear_stiffness, b.critical_normal_stress,
+                                             b.critical_shear_stress, b.radius), m, cfg.soil.radius, 13)
+    assert check_bond_step(cfg) == pytest.approx(worst) and worst < cfg.dt  # the tiny scene's 3e-5 s exceeds it
+    msgs = []
+    prepare(cfg, "cpu", progress=False, log=msgs.append)
+    note = [x for x in msgs if "most bonds a packing" in x]
+    assert len(note) == 1 and f"{worst:.4g}" in note[0] and "(13)" in note[0]

@@ -1,0 +1,47 @@
+"""One vibration run end to end: the netCDF contract, resume bit for bit (dem_warp.runner)."""
+import numpy as np
+import pytest
+import xarray as xr
+
+from dem_warp.runner import Run
+
+
+def test_small_scene_end_to_end_netcdf(tiny_prepared):
+    tmp, cfg, _ = tiny_prepared
+    path = Run(cfg, "cpu", progress=False, log=lambda m: None).execute()
+    ds = xr.open_dataset(path)
+    for v, u in (("pressure", "Pa"), ("board_displacement", "m"), ("board_force", "N"), ("time", "s"),
+                 ("distance", "m"), ("amplitude", "m"), ("frequency", "Hz"), ("soil_depth", "m")):
+        assert ds[v].attrs["units"] == u, v
+        assert "long_name" in ds[v].attrs or v in ("time",)
+    assert ds.pressure.dims == ("time", "distance")
+    assert set(ds.kind.values) == {"board", "sensor", "probe"}
+    assert ds.sizes["time"] == round(cfg.time.duration * cfg.time.sample_rate)
+    assert float(ds.amplitude) == cfg.board.amplitude and ds.attrs["complete"] == 1
+    # x(t) = A sin(2 pi f t)
+    np.testing.assert_allclose(ds.board_displacement, cfg.board.amplitude * np.sin(2 * np.pi * cfg.board.frequency * ds.time))
+    # the board face is loaded when it pushes
+    assert float(ds.pressure.sel(distance=0.0).max()) > 1e3
+    assert np.isfinite(ds.pressure).all()
+    assert ds.particle_position.sizes["snapshot"] == 2
+    from dem_warp.output import validate
+    validate(ds)  # the contract of dem_warp.output, attributes included
+    import json
+    assert json.loads(ds.attrs["particles_inside_walls"]) == {}  # checked at the end of every run
+
+
+def test_resume_gives_the_uninterrupted_record(tiny_prepared):
+    tmp, cfg, _ = tiny_prepared
+    full = Run(cfg, "cpu", out=tmp / "full.nc", progress=False, log=lambda m: None).execute()
+    r = Run(cfg, "cpu", out=tmp / "cut.nc", progress=False, log=lambda m: None)
+    r.stop_after = 130  # Ctrl-C after 130 of 200 samples; the last checkpoint is at 100
+    with pytest.raises(KeyboardInterrupt):
+        r.execute()
+    part = xr.open_dataset(tmp / "cut.nc")
+    assert part.attrs["complete"] == 0 and part.sizes["time"] == 130  # nothing recorded was lost
+    part.close()
+    resumed = Run(cfg, "cpu", out=tmp / "cut.nc", progress=False, log=lambda m: None).execute(resume=True)
+    a, b = xr.open_dataset(full), xr.open_dataset(resumed)
+    np.testing.assert_array_equal(a.pressure.values, b.pressure.values)  # CPU: bit-identical
+    np.testing.assert_array_equal(a.board_force.values, b.board_force.values)
+    np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)

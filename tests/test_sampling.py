@@ -1,0 +1,67 @@
+"""Sensing faces against closed forms: the weight of a block over its area, a pushing board."""
+import numpy as np
+import pytest
+
+import dem_warp as dw
+from dem_warp import geometry
+
+from helpers import builder
+
+
+def test_sensor_reads_weight_over_area(device):
+    """A bonded block resting on a horizontal sensing plate: F/A = m g N / A."""
+    R = 0.004
+    b = builder({"s": (2600.0, 9.6e6, 0.27), "w": (7865.0, 7e8, 0.35)},
+                {("s", "s"): (0.25, 0.42, 0.14), ("s", "w"): (0.51, 0.32, 0.09)}, gravity=(0, 0, -9.81))
+    half = 0.03
+    v, t = geometry.plate([0, 0, 0], [half, 0, 0], [0, half, 0])
+    b.add_wall(dw.Wall("sensor", v, t, "w", sense_normal=(0, 0, 1), sense_area=(2 * half) ** 2))
+    g = np.stack(np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), -1).reshape(-1, 3) * 2 * R * 0.999
+    g = g - g.mean(0) + [0, 0, 1.5 * 2 * R + R * 0.999]
+    b.add_particles(g, R, "s")
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=2e-5, damping=0.2)
+    c = solver.contacts(state)
+    bonds = dw.Bonds.form(model, state, c, dw.bond_params(7.85e8, 7.42e8, 5.65e7, 5.39e7, 0.0048), contact_radius=1.05 * R)
+    for _ in range(3000):
+        solver.step(state, c, bonds)
+    wd = model.wall_data
+    wd.face_impulse.zero_()
+    n = 500
+    for _ in range(n):
+        solver.step(state, c, bonds)
+    p = wd.face_impulse.numpy()[0] / (n * solver.dt) / (2 * half) ** 2
+    w = model.mass_np.sum() * 9.81 / (2 * half) ** 2
+    assert p == pytest.approx(w, rel=2e-3)
+
+
+def test_board_pushing_raises_sensor_pressure(device):
+    """A board moving at constant speed toward a sensing wall through a bed raises its pressure."""
+    R = 0.004
+    b = builder({"s": (2600.0, 9.6e6, 0.27), "w": (7865.0, 7e8, 0.35)},
+                {("s", "s"): (0.25, 0.42, 0.14), ("s", "w"): (0.51, 0.32, 0.09)}, gravity=(0, 0, -9.81))
+    for name, (v, t) in geometry.open_box_plates([0, 0, 0], [0.12, 0.06, 0.1]).items():
+        if name == "wall_x_max":
+            b.add_wall(dw.Wall("sensor", v, t, "w", sense_normal=(-1, 0, 0), sense_area=0.06 * 0.1))
+        else:
+            b.add_wall(dw.Wall(name, v, t, "w"))
+    bv, bt = geometry.box([0.012, 0.03, 0.03], [0.003, 0.025, 0.025])
+    b.add_wall(dw.Wall("board", bv, bt, "w", motion=dw.Motion(kind="velocity", velocity=(0.2, 0, 0), start_time=0.02)))
+    g = np.stack(np.meshgrid(np.arange(12), np.arange(6), np.arange(7), indexing="ij"), -1).reshape(-1, 3) * 2.02 * R
+    g = g + [0.02 + R, R * 1.1, R * 1.1]
+    g = g[g[:, 0] < 0.12 - R]
+    b.add_particles(g, R, "s")
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=4e-5)
+    c = solver.contacts(state)
+    wd = model.wall_data
+    readings = []
+    for k in range(4):
+        wd.face_impulse.zero_()
+        for _ in range(625):  # 25 ms windows
+            solver.step(state, c)
+        readings.append(wd.face_impulse.numpy()[model.wall_index("sensor")] / (625 * solver.dt) / (0.06 * 0.1))
+    # windows 0-1: the board reaches the bed; 2-3: it pushes the bed against the sensor
+    assert readings[3] > readings[2] > 1.5 * readings[1]
