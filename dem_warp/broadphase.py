@@ -35,6 +35,8 @@ import warp as wp
 
 from .errors import ConfigError
 
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
 
 @wp.struct
 class GridData:

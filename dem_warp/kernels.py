@@ -21,6 +21,8 @@ from .laws.contact import hertz_mindlin
 from .laws.normal import PairParams
 from .laws.rolling import rolling_torque_magnitude
 
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
 MOTION_FIXED = wp.constant(0)
 MOTION_SINE = wp.constant(1)
 MOTION_VELOCITY = wp.constant(2)

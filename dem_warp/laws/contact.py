@@ -8,6 +8,8 @@ import warp as wp
 from .normal import PairParams, hertz_normal
 from .tangential import mindlin_tangential
 
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
 
 @wp.func
 def hertz_mindlin(delta: float, n: wp.vec3, v_rel: wp.vec3, xi_old: wp.vec3, dt: float, pp: PairParams,

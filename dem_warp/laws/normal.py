@@ -18,6 +18,8 @@ import math
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
 
 @wp.struct
 class PairParams:

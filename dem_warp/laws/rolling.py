@@ -11,6 +11,8 @@ omega = 0).
 """
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
 
 @wp.func
 def rolling_torque_magnitude(mu_r: float, f_n: float, lever: float):

@@ -13,6 +13,8 @@ import warp as wp
 
 from .normal import SQRT_5_6
 
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
 
 @wp.func
 def mindlin_tangential(
