@@ -89,10 +89,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     try:
         return _dispatch(a)
-    except ConfigError as e:
-        print(f"dem-warp: error: {e}", file=sys.stderr)
-        return 2
-    except OutputError as e:
+    except (ConfigError, OutputError) as e:
         print(f"dem-warp: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -12,7 +12,8 @@ import sys
 import time
 
 
-def _eta(seconds: float) -> str:
+def format_duration(seconds: float) -> str:
+    """'1h02m03s', '4m05s' or '6s' ('?' for an unknown duration)."""
     if seconds != seconds or seconds == float("inf"):
         return "?"
     m, s = divmod(int(seconds + 0.5), 60)
@@ -48,7 +49,7 @@ class LogProgress:
         eta = (self.total - self.n) / rate if rate > 0 else float("inf")
         pct = 100.0 * self.n / self.total if self.total else 100.0
         print(f"{self.desc}: {self.n}/{self.total} {self.unit}s ({pct:.0f} %), {rate:.0f} {self.unit}s/s, "
-              f"ETA {_eta(eta)} {self.postfix}".rstrip(), file=self.file, flush=True)
+              f"ETA {format_duration(eta)} {self.postfix}".rstrip(), file=self.file, flush=True)
         self.lines += 1
 
     def close(self):

@@ -174,6 +174,8 @@ class Run:
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         self.stop_after = None
         """Simulate a Ctrl-C once this many samples are recorded (tests)."""
+        self.inside = {}
+        """Particles whose centres lie inside closed walls at the end of the run, per wall (count)."""
 
     # ------------------------------------------------------------------ setup
     def _channels(self):
@@ -571,7 +573,7 @@ class Run:
                 "samples_written": n, "wall_seconds": wall, "prepared_file": self.prepared_file,
                 "bond_count_initial": self.bonds.count if self.bonds is not None else 0,
                 "bond_radius": bp.radius if bp else 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "particles_inside_walls": json.dumps(getattr(self, "inside", {})),
+                "particles_inside_walls": json.dumps(self.inside),
                 "scene_json": json.dumps(cfg.to_dict(), sort_keys=True, default=str),
             })
 

@@ -15,7 +15,7 @@ import sys
 
 import xarray as xr
 
-
+from .progress import format_duration
 from .runner import Run, default_output, is_complete, run_name
 from .scene import SceneConfig
 
@@ -77,12 +77,6 @@ def estimate_wall(cfg: SceneConfig, device_kind: str, prepared_seen: set) -> flo
     return n * steps / RATE[device_kind]
 
 
-def _fmt(seconds: float) -> str:
-    m, s = divmod(int(seconds + 0.5), 60)
-    h, m = divmod(m, 60)
-    return f"{h}h{m:02d}m" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
-
-
 def _run_task(scene_dict, source, overrides, device, resume):
     """One sweep task: (scene, overrides) -> output path.  Picklable, so an
     executor (concurrent.futures, or dask.distributed's ``client.get_executor()``)
@@ -122,9 +116,9 @@ def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "d
         if dry_run:
             est = estimate_wall(c, device_kind, prepared_seen)
             total += est
-            print(f"{i + 1:3d}/{len(runs)} {run_name(c)} -> {out}  (~{_fmt(est)} on {device_kind})")
+            print(f"{i + 1:3d}/{len(runs)} {run_name(c)} -> {out}  (~{format_duration(est)} on {device_kind})")
             if i == len(runs) - 1:
-                print(f"design: {len(runs)} runs, ~{_fmt(total)} on {device_kind} (estimated from the recorded "
+                print(f"design: {len(runs)} runs, ~{format_duration(total)} on {device_kind} (estimated from the recorded "
                       f"throughput, {RATE[device_kind]:.1e} particle-steps/s; BENCHMARKS.md)")
             continue
         if out.exists() and is_complete(out):
