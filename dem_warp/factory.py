@@ -96,19 +96,41 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
     return k, v_rms
 
 
-def packing_fraction(cfg: SceneConfig, x, radius) -> float:
-    """Solid fraction of the band 0.2-0.8 x fill height, 2 R_max from the walls, outside the board [-]."""
+def _band(cfg: SceneConfig, radius):
+    """The measuring band: 0.2-0.8 x fill height, 2 R_max from the walls [m]; returns (lo, hi, volume outside the
+    board [m3])."""
     H = cfg.fill_height
     rmax = float(radius.max())
     lo = np.array([2 * rmax, 2 * rmax, 0.2 * H])
     hi = np.array([cfg.bin.size[0] - 2 * rmax, cfg.bin.size[1] - 2 * rmax, 0.8 * H])
-    inside = np.all((x > lo) & (x < hi), axis=1)
     vol = np.prod(hi - lo)
     half = 0.5 * np.asarray(cfg.board.size)
     blo = np.maximum(np.asarray(cfg.board_center) - half, lo)
     bhi = np.minimum(np.asarray(cfg.board_center) + half, hi)
     vol -= np.prod(np.maximum(bhi - blo, 0))
+    return lo, hi, float(vol)
+
+
+def packing_fraction(cfg: SceneConfig, x, radius) -> float:
+    """Solid fraction of the band 0.2-0.8 x fill height, 2 R_max from the walls, outside the board [-]."""
+    lo, hi, vol = _band(cfg, radius)
+    inside = np.all((x > lo) & (x < hi), axis=1)
     return float(np.sum(4 / 3 * math.pi * radius[inside] ** 3) / vol)
+
+
+def coordination_number(cfg: SceneConfig, x, radius) -> float:
+    """Mean number of touching neighbours (|x_i - x_j| < R_i + R_j) of the particles whose centres lie in the
+    band of packing_fraction [-]; every neighbour counts, inside the band or not."""
+    from scipy.spatial import cKDTree
+    lo, hi, _ = _band(cfg, radius)
+    inside = np.all((x > lo) & (x < hi), axis=1)
+    if not inside.any():
+        return float("nan")
+    pairs = cKDTree(x).query_pairs(2 * float(radius.max()), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    touch = np.linalg.norm(x[i] - x[j], axis=1) < radius[i] + radius[j]
+    z = np.bincount(i[touch], minlength=len(x)) + np.bincount(j[touch], minlength=len(x))
+    return float(z[inside].mean())
 
 
 def check_bond_step(cfg: SceneConfig, z: int = 6):
@@ -208,9 +230,12 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     bound, z_max = solver.bond_time_step_bound(bonds) if bonds is not None and bonds.count else (math.inf, 0)
     xf = state.x.numpy().astype(np.float64)
     phi = packing_fraction(cfg, xf, model.radius_np)
+    rho_bulk = phi * cfg.materials[cfg.soil.material].density
+    z_c = coordination_number(cfg, xf, model.radius_np)
     top = float(np.max(xf[:, 2] + model.radius_np))
     nb = bonds.count if bonds else 0
-    log(f"prepare: {model.particle_count} particles, surface at {top:.4f} m, packing fraction {phi:.3f}, "
+    log(f"prepare: {model.particle_count} particles, surface at {top:.4f} m, packing fraction {phi:.3f} "
+        f"(bulk density {rho_bulk:.0f} kg/m3), coordination number {z_c:.2f}, "
         f"{nb} bonds ({2 * nb / model.particle_count:.2f} per particle)")
     state.time.zero_()
     state.step_count = 0
@@ -220,6 +245,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
                     attrs={"kind": "0-moment state", "scene": cfg.name, "preparation_key": cfg.preparation_key(),
                            "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
                            "bond_count": nb, "packing_fraction": phi, "surface_height": top,
+                           "bulk_density": rho_bulk, "coordination_number": z_c,
                            "device": str(device), "wall_seconds": time.perf_counter() - t_wall,
                            "wall_names": ",".join(w.name for w in model.walls),
                            "bond_dt_bound": bound, "max_bonds_per_particle": z_max,

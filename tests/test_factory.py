@@ -136,3 +136,33 @@ def test_prepare_notes_a_dt_above_the_worst_case_bond_bound(tmp_path):
     prepare(cfg, "cpu", progress=False, log=msgs.append)
     note = [x for x in msgs if "most bonds a packing" in x]
     assert len(note) == 1 and f"{worst:.4g}" in note[0] and "(13)" in note[0]
+
+
+@pytest.mark.parametrize("lattice,z_expected,phi_expected", [
+    ("sc", 6, np.pi / 6),                   # simple cubic: 6 neighbours, phi = pi/6 = 0.5236
+    ("fcc", 12, np.pi / (3 * np.sqrt(2))),  # face-centred cubic: 12 neighbours, phi = pi/(3 sqrt 2) = 0.7405
+])
+def test_bed_statistics_of_regular_lattices(lattice, z_expected, phi_expected, tmp_path):
+    """coordination_number and packing_fraction on lattices whose answers are closed forms: spheres of radius
+    R = 0.5 mm at nearest-neighbour distance 2R (1 - 1e-6), so every lattice neighbour touches and none of the
+    next shell (sqrt 2 x 2R away in both lattices) does.  The lattice covers the measuring band and 2 cells
+    more; the band's faces cut it, so each face may gain or lose up to one layer of cells of edge a:
+    |phi / phi_lattice - 1| <= a (1/Lx + 1/Ly + 1/Lz) for band edges L."""
+    from dem_warp.factory import _band, coordination_number, packing_fraction
+    cfg = tiny(tmp_path)
+    R = 0.5e-3
+    d = 2 * R * (1 - 1e-6)
+    if lattice == "sc":
+        a, basis = d, np.zeros((1, 3))
+    else:
+        a = d * np.sqrt(2)
+        basis = 0.5 * a * np.array([[0, 0, 0], [1, 1, 0], [1, 0, 1], [0, 1, 1]])
+    lo, hi, vol = _band(cfg, np.array([R]))
+    n = np.ceil((hi - lo) / a).astype(int) + 4
+    cells = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3) * a
+    x = (cells[:, None, :] + basis[None]).reshape(-1, 3) + lo - 2 * a + 0.123 * a  # off the band's faces
+    r = np.full(len(x), R)
+    assert coordination_number(cfg, x, r) == z_expected
+    # the band's volume leaves the board out, the lattice fills it: phi = phi_lattice V_band / (V_band - V_board)
+    phi = phi_expected * np.prod(hi - lo) / vol
+    assert packing_fraction(cfg, x, r) == pytest.approx(phi, rel=a * np.sum(1 / (hi - lo)))
