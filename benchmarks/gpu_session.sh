@@ -10,6 +10,7 @@
 #        carried CPU 0-moment state (carry "prepared"), < 8 min
 # check2: CUDA tests of graphs and broadphase (cold compile included), quickstart without sensor on cuda:0
 # design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
+# sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # Next session, in this order: check2 (graph tests on CUDA), profile, design (DESIGN_T=520), design again
 set -uo pipefail
@@ -77,6 +78,14 @@ case "${1:-all}" in
        ls -la runs/study prepared | tee -a "$OUT/design.log"
        # run files without snapshots in one tar, the level-0 run whole (8 files of 16 MB come back at most)
        python3 benchmarks/pack_runs.py runs/study/*.nc --out "$OUT" --keep A10mm_f11Hz_H300mm 2>&1 | tail -1 ;;
+  sens)  # the sensitivity runs of the level-0 condition (docs/results.md), each its own file; $SENS_T: time cap [s]
+       R="python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --set output.snapshot_cycle=-1"
+       ( time timeout "${SENS_T:-480}" bash -c "mkdir -p runs/sens
+           $R --set time.dt=2.0e-5 --out runs/sens/level0_dt2.0e-5.nc --resume
+           $R --set probes.radius=0.03 --out runs/sens/level0_probe30mm.nc --resume
+           $R --set prepare.seed=2 --out runs/sens/level0_seed2.nc --resume
+           $R --set prepare.seed=3 --out runs/sens/level0_seed3.nc --resume" ) 2>&1 | filt | tee "$OUT/sens.log" | tail -40
+       python3 benchmarks/pack_runs.py runs/sens/*.nc --out "$OUT" --tar sens_slim.tar 2>&1 | tail -1 ;;
   profile)  # per-kernel times beside the byte model (benchmarks/NOTES.md)
        ( cd benchmarks && timeout 120 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100;
          timeout 60 python3 profile_step.py --device cuda:0 --n 1000000 --steps 100 ) 2>&1 | filt | tee "$OUT/profile.txt" ;;

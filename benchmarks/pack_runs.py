@@ -11,6 +11,7 @@ import xarray as xr
 ap = argparse.ArgumentParser()
 ap.add_argument("runs", nargs="+")
 ap.add_argument("--out", required=True)
+ap.add_argument("--tar", default="runs_slim.tar", help="name of the tar of slim runs")
 ap.add_argument("--keep", nargs="*", default=[])
 a = ap.parse_args()
 out = Path(a.out)
@@ -26,7 +27,7 @@ for f in map(Path, a.runs):
     slim.append(tmp / f.name)
     if any(k in f.name for k in a.keep):
         shutil.copy(f, out / f.name)
-with tarfile.open(out / "runs_slim.tar", "w") as t:
+with tarfile.open(out / a.tar, "w") as t:
     for f in slim:
         t.add(f, arcname=f.name)
 print("packed", len(slim), "runs")
