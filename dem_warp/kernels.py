@@ -140,6 +140,20 @@ class Probes:
     """Integral over time of sum_p sum_c (lever n) (x) F [N m s], shape [P]."""
 
 
+def make_probes(centers, radius: float, particle_count: int, device) -> Probes:
+    """A probe set: ``centers`` [m] (P, 3) (P = 0: none; arrays of one entry keep the kernels' inputs valid),
+    ``radius`` [m]."""
+    import numpy as np
+    pr = Probes()
+    pr.count = len(centers)
+    pr.center = wp.array(np.asarray(centers, np.float32).reshape(-1, 3) if len(centers) else np.zeros((1, 3), np.float32),
+                         dtype=wp.vec3, device=device)
+    pr.radius = float(radius)
+    pr.particle_probe = wp.full(max(particle_count, 1) if len(centers) else 1, -1, dtype=int, device=device)
+    pr.moment_impulse = wp.zeros(max(pr.count, 1), dtype=wp.mat33, device=device)
+    return pr
+
+
 # --------------------------------------------------------------------------- walls
 
 

@@ -46,11 +46,11 @@ import warp as wp
 import xarray as xr
 
 from . import __version__, checkpoint, output
-from . import kernels as K
 from .errors import OutputError
 from .factory import build_model, prepare, prepared_path
 from .scene import SceneConfig, load_scene
 from .scenebuild import cylinder_distance_x, scene_bond_params
+from .sampling import Sampler
 from .solver import Solver
 
 
@@ -178,20 +178,6 @@ class Run:
         """Particles whose centres lie inside closed walls at the end of the run, per wall (count)."""
 
     # ------------------------------------------------------------------ setup
-    def _channels(self):
-        """(distance, kind, source) for every pressure channel, sorted by distance."""
-        cfg = self.cfg
-        ch = []
-        if 0.0 in cfg.probes.distances:
-            ch.append((0.0, "board", ("wall", "board")))
-        if cfg.sensor.enabled:
-            ch.append((cfg.sensor.distance, "sensor", ("wall", "sensor")))
-        taken = {round(d, 9) for d, _, _ in ch}
-        for k, d in enumerate(cfg.probes.distances):
-            if round(d, 9) not in taken:
-                ch.append((d, "probe", ("probe", k)))
-        return sorted(ch, key=lambda c: c[0])
-
     def _setup(self, arrays):
         cfg = self.cfg
         relax = cfg.time.sensor_relax_time if cfg.sensor.enabled else 0.0
@@ -200,17 +186,8 @@ class Run:
         radius = np.asarray(arrays["radius"], np.float64)
         model = build_model(cfg, x, radius, self.device, moving=True, start_time=relax, sensor=cfg.sensor.enabled)
         self.model = model
-        pr = K.Probes()
-        centers = cfg.probe_centers()
-        pr.count = len(centers)
-        d = self.device
-        pr.center = wp.array(np.asarray(centers, np.float32).reshape(-1, 3) if centers else np.zeros((1, 3), np.float32),
-                             dtype=wp.vec3, device=d)
-        pr.radius = float(cfg.probes.radius)
-        pr.particle_probe = wp.full(model.particle_count, -1, dtype=int, device=d)
-        pr.moment_impulse = wp.zeros(max(pr.count, 1), dtype=wp.mat33, device=d)
-        self.probes = pr
-        self.solver = Solver(model, dt=cfg.dt, probes=pr)
+        self.sampler = Sampler.from_scene(cfg, model)
+        self.solver = Solver(model, dt=cfg.dt, probes=self.sampler.probes)
         if cfg.soil.bonds is not None:
             self.solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
         self.bond_params = scene_bond_params(cfg)
@@ -229,8 +206,6 @@ class Run:
             self.solver.check_bonds(self.bonds)
         if "wall_mask" not in arrays:
             self.solver.rebuild(self.state, self.contacts)
-        self.channels = self._channels()
-        self.w_board = model.wall_index("board")
         self.w_sensor = model.wall_index("sensor") if cfg.sensor.enabled else -1
         self.fs = cfg.time.sample_rate
         self.n_samples = int(round(cfg.time.duration * self.fs))
@@ -295,34 +270,6 @@ class Run:
         self.state.clear_motion()
         return self.bonds
 
-    # ------------------------------------------------------------------ sampling
-    def _zero_accumulators(self):
-        wd = self.model.wall_data
-        wd.impulse.zero_()
-        wd.face_impulse.zero_()
-        self.probes.moment_impulse.zero_()
-
-    def _read_channels(self, interval):
-        """Mean pressure [Pa] per channel and probe stress [Pa] over ``interval`` seconds."""
-        wd = self.model.wall_data
-        face = wd.face_impulse.numpy()
-        imp = wd.impulse.numpy()
-        mom = self.probes.moment_impulse.numpy().astype(np.float64)
-        vol = 4.0 / 3.0 * math.pi * self.cfg.probes.radius ** 3
-        p = np.zeros(len(self.channels))
-        st = np.full((len(self.channels), 6), np.nan)
-        for c, (_, kind, src) in enumerate(self.channels):
-            if src[0] == "wall":
-                w = self.model.wall_index(src[1])
-                p[c] = face[w] / interval / self.model.walls[w].sense_area
-            else:
-                sig = mom[src[1]] / (vol * interval)  # Love-Weber mean stress, tension positive
-                sig = 0.5 * (sig + sig.T)
-                st[c] = [sig[0, 0], sig[1, 1], sig[2, 2], sig[0, 1], sig[0, 2], sig[1, 2]]
-                p[c] = -sig[0, 0]  # pressure on a face normal to x, compression positive
-        board_force = imp[self.w_board] / interval
-        return p, st, board_force
-
     # ------------------------------------------------------------------ main loop
     def execute(self, resume=False, force=False) -> Path:
         """Run (or continue, with ``resume``) and return the output path.
@@ -365,7 +312,8 @@ class Run:
                 self.log(f"run: no checkpoint {self.ckpt}; starting from the beginning")
             self._setup(self._initial_arrays())
             sample = 0
-        nch = len(self.channels)
+        kinds = self.sampler.kinds
+        nch = len(kinds)
         if rec is None:
             rec = {"pressure": np.full((self.n_samples, nch), np.nan), "stress": np.full((self.n_samples, nch, 6), np.nan),
                    "board_force": np.full((self.n_samples, 3), np.nan), "bond_count": np.full(self.n_samples, -1, np.int64),
@@ -394,7 +342,7 @@ class Run:
         grow_steps = int(round(0.5 * self.relax / dt))
         acc_t = 0.0
         if state.step_count >= relax_steps:
-            self._zero_accumulators()  # checkpoints are taken at sample boundaries
+            self.sampler.zero()  # checkpoints are taken at sample boundaries
         t_last = time.perf_counter()
         step_last = state.step_count
         t_vib0 = k_vib0 = io0 = None
@@ -426,18 +374,18 @@ class Run:
                         k = state.step_count
                         acc_t += n_block * dt
                     if k == half_relax_step:
-                        self._zero_accumulators()
+                        self.sampler.zero()
                         acc_t = 0.0
                     if k == relax_steps:
                         if relax_steps > 0 and acc_t > 0:
-                            p, _, _ = self._read_channels(acc_t)
-                            rec["offset"][:] = [p[c] if self.channels[c][1] == "sensor" else 0.0 for c in range(nch)]
+                            p, _, _ = self.sampler.read(acc_t)
+                            rec["offset"][:] = [p[c] if kinds[c] == "sensor" else 0.0 for c in range(nch)]
                             for c in range(nch):
-                                if self.channels[c][1] == "sensor" and p[c] == 0.0:
+                                if kinds[c] == "sensor" and p[c] == 0.0:
                                     self.log("run: warning: no particle touches the sensor's face after its relaxation "
                                              "(static reading 0 Pa): it reads 0 until the soil closes in, and the soil "
                                              "around a rigid inclusion may never do so (docs/stiffness.md, 'The sensor')")
-                        self._zero_accumulators()
+                        self.sampler.zero()
                         acc_t = 0.0
                         bonds = self._form_bonds()
                     continue
@@ -454,14 +402,14 @@ class Run:
                     if rec["snap_done"][s_i] == 0 and t_vib >= ts - 0.5 * dt:
                         self._snapshot(s_i)
                 if t_vib >= (sample + 1) / self.fs - 0.5 * dt:
-                    p, st, fb = self._read_channels(acc_t)
+                    p, st, fb = self.sampler.read(acc_t)
                     rec["pressure"][sample] = p - rec["offset"]
                     rec["stress"][sample] = st
                     rec["board_force"][sample] = fb
                     rec["bond_count"][sample] = bonds.intact() if bonds is not None else 0
                     sample += 1
                     rec["sample"][0] = sample
-                    self._zero_accumulators()
+                    self.sampler.zero()
                     acc_t = 0.0
                     if not np.all(np.isfinite(p)):
                         raise FloatingPointError(f"non-finite pressure at t = {state.t:.4f} s: the run is unstable; reduce time.dt")
@@ -559,7 +507,7 @@ class Run:
             snap_vars["particle_index"] = np.arange(self.model.particle_count)[keep]
         bp = self.bond_params
         return output.run_dataset(
-            time=t, distance=[c[0] for c in self.channels], kind=[c[1] for c in self.channels],
+            time=t, distance=self.sampler.distances, kind=self.sampler.kinds,
             pressure=rec["pressure"][:n], pressure_offset=rec["offset"], probe_stress=rec["stress"][:n],
             board_displacement=bd.amplitude * np.sin(2 * np.pi * bd.frequency * t),
             board_force_vector=rec["board_force"][:n], direction=bd.direction, bond_count=rec["bond_count"][:n],

@@ -484,10 +484,4 @@ def bond_time_step_bound(p: BondParams, mass, radius, z: int) -> float:
 
 
 def _no_probes(device):
-    p = K.Probes()
-    p.count = 0
-    p.center = wp.zeros(1, dtype=wp.vec3, device=device)
-    p.radius = 0.0
-    p.particle_probe = wp.zeros(1, dtype=int, device=device)
-    p.moment_impulse = wp.zeros(1, dtype=wp.mat33, device=device)
-    return p
+    return K.make_probes([], 0.0, 0, device)

@@ -65,3 +65,47 @@ def test_board_pushing_raises_sensor_pressure(device):
         readings.append(wd.face_impulse.numpy()[model.wall_index("sensor")] / (625 * solver.dt) / (0.06 * 0.1))
     # windows 0-1: the board reaches the bed; 2-3: it pushes the bed against the sensor
     assert readings[3] > readings[2] > 1.5 * readings[1]
+
+
+def test_sampler_channels_and_conversions(tmp_path, device):
+    """Sampler.from_scene lays out the channels (board at 0, the sensor at L_V in place of a probe there,
+    probes elsewhere, sorted by distance) and converts accumulated impulses over an interval dt_s:
+    face p = J / (dt_s A); probe sigma = M / (V dt_s) symmetrised, p = -sigma_xx; board force = J_board / dt_s.
+    Impulses set by hand, so the arithmetic is checked exactly (float32 storage: rel 1e-6)."""
+    import math
+    import warp as wp
+    from dem_warp.factory import build_model
+    from dem_warp.sampling import FaceChannel, ProbeChannel, Sampler
+    from scenes import tiny
+    cfg = tiny(tmp_path, ["probes.distances=[0.0, 0.02, 0.04, 0.06]", "sensor.distance=0.04", "probes.radius=0.008"])
+    x = np.array([[0.01, 0.01, 0.01]])
+    model = build_model(cfg, x, np.array([cfg.soil.radius]), device, moving=True, sensor=True)
+    s = Sampler.from_scene(cfg, model)
+    assert s.kinds == ["board", "probe", "sensor", "probe"]
+    assert s.distances == pytest.approx([0.0, 0.02, 0.04, 0.06])
+    assert [c.index for c in s.channels if isinstance(c, ProbeChannel)] == [1, 3]  # index into probes.distances
+    nw = len(model.walls)
+    face = np.arange(1, nw + 1, dtype=np.float32) * 1e-3
+    imp = np.arange(3 * nw, dtype=np.float32).reshape(nw, 3) * 1e-4
+    mom = np.zeros((s.probes.count, 3, 3), np.float32)
+    mom[1] = [[-2e-6, 1e-6, 0], [3e-6, 0, 0], [0, 0, 5e-7]]
+    wd = model.wall_data
+    wd.face_impulse.assign(wp.array(face, dtype=wd.face_impulse.dtype, device=device))
+    wd.impulse.assign(wp.array(imp, dtype=wd.impulse.dtype, device=device))
+    s.probes.moment_impulse.assign(wp.array(mom, dtype=wp.mat33, device=device))
+    dt_s = 1e-3
+    p, st, fb = s.read(dt_s)
+    for c, ch in enumerate(s.channels):
+        if isinstance(ch, FaceChannel):
+            w = model.wall_index(ch.kind)
+            assert p[c] == pytest.approx(face[w] / (dt_s * model.walls[w].sense_area), rel=1e-6)
+            assert np.all(np.isnan(st[c]))
+    V = 4 / 3 * math.pi * 0.008**3
+    assert p[1] == pytest.approx(2e-6 / (V * dt_s), rel=1e-6)  # -sigma_xx of probe 1 (channel 1)
+    assert st[1][3] == pytest.approx(0.5 * (1e-6 + 3e-6) / (V * dt_s), rel=1e-6)  # symmetrised xy
+    assert st[1][2] == pytest.approx(5e-7 / (V * dt_s), rel=1e-6)
+    assert np.all(st[3] == 0) and p[3] == 0  # an empty probe reads zero stress
+    np.testing.assert_allclose(fb, imp[model.wall_index("board")] / dt_s, rtol=1e-6)
+    s.zero()
+    p0, _, fb0 = s.read(dt_s)
+    assert np.all(p0 == 0) and np.all(fb0 == 0)
