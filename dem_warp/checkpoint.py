@@ -89,6 +89,44 @@ def load(path) -> tuple[dict, dict]:
     raise OutputError(f"{path} is not a dem_warp state (format = {fmt!r}); delete it or point output.prepared_dir elsewhere")
 
 
+RECORD_PREFIX = "rec_"
+"""Prefix of a run's record arrays inside its checkpoint (one definition: RunCheckpoint)."""
+
+
+class RunCheckpoint:
+    """A run's checkpoint: the simulation state (``arrays``: what ``collect`` gives, with the particle radii and
+    materials), the record so far (``record``: name -> array, the runner's sample buffers) and what the run
+    needs to continue under the same scene (``scene_json``, ``removed_particles``, ``prepared_file``).
+    One definition of the file: ``save`` writes it, ``load`` reads it back."""
+
+    def __init__(self, arrays: dict, record: dict, scene_json: str, removed_particles: int = 0, prepared_file: str = ""):
+        self.arrays = arrays
+        self.record = record
+        self.scene_json = scene_json
+        self.removed_particles = int(removed_particles)
+        self.prepared_file = str(prepared_file)
+
+    @staticmethod
+    def save(path, state: State, contacts, bonds, *, radius, material, record: dict, scene_json: str,
+             removed_particles: int, prepared_file: str):
+        """Write the checkpoint of a run (atomically, like every state file)."""
+        extra = {"radius": radius, "material": np.asarray(material, np.int32)}
+        extra.update({RECORD_PREFIX + k: v for k, v in record.items()})
+        save(path, state, contacts, bonds, extra=extra,
+             attrs={"kind": "run checkpoint", "scene_json": scene_json, "removed_particles": int(removed_particles),
+                    "prepared_file": str(prepared_file)})
+
+    @classmethod
+    def load(cls, path) -> "RunCheckpoint":
+        """Read a run's checkpoint (OutputError naming the file when it is not one)."""
+        arrays, attrs = load(path)
+        if "scene_json" not in attrs:
+            raise OutputError(f"{path} is a dem_warp state but not a run checkpoint (no scene_json); delete it or rerun "
+                              "without --resume")
+        record = {k[len(RECORD_PREFIX):]: np.asarray(arrays.pop(k)) for k in list(arrays) if k.startswith(RECORD_PREFIX)}
+        return cls(arrays, record, attrs["scene_json"], attrs.get("removed_particles", 0), attrs.get("prepared_file", ""))
+
+
 def restore_state(model: Model, arrays: dict) -> State:
     s = State(model)
     d = model.device

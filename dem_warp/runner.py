@@ -89,7 +89,7 @@ def _scene_difference(path, cfg: SceneConfig) -> str:
             old = json.loads(ds.attrs.get("scene_json", "{}"))
     except (OSError, ValueError):
         return ""
-    new = json.loads(json.dumps(cfg.to_dict(), sort_keys=True, default=str))
+    new = json.loads(cfg.to_json())
     keys = []
 
     def walk(a, b, prefix):
@@ -298,14 +298,14 @@ class Run:
         self.t_io = 0.0  # [s] writing checkpoints and output
         rec = None
         if resume and self.ckpt.exists():
-            arrays, attrs = checkpoint.load(self.ckpt)
-            if attrs.get("scene_json") != json.dumps(cfg.to_dict(), sort_keys=True, default=str):
+            ck = checkpoint.RunCheckpoint.load(self.ckpt)
+            if ck.scene_json != self.cfg.to_json():
                 raise OutputError(f"{self.ckpt} belongs to a different scene/parameter set; remove it or rerun without --resume")
-            self.removed = int(attrs.get("removed_particles", 0))
-            self.prepared_file = attrs.get("prepared_file", "")
-            self._setup(arrays)
-            rec = {k[4:]: np.asarray(arrays[k]) for k in arrays if k.startswith("rec_")}
-            sample = int(np.asarray(arrays["rec_sample"])[0])
+            self.removed = ck.removed_particles
+            self.prepared_file = ck.prepared_file
+            self._setup(ck.arrays)
+            rec = ck.record
+            sample = int(rec["sample"][0])
             self.log(f"run: resuming {self.out} from t = {self.state.t:.4f} s (sample {sample}/{self.n_samples})")
         else:
             if resume:
@@ -472,11 +472,9 @@ class Run:
 
     def _checkpoint(self, sample):
         t0 = time.perf_counter()
-        extra = {"radius": self.model.radius_np, "material": self.model.material_np.astype(np.int32)}
-        extra.update({"rec_" + k: v for k, v in self.rec.items()})
-        checkpoint.save(self.ckpt, self.state, self.contacts, self.bonds, extra=extra,
-                        attrs={"scene_json": json.dumps(self.cfg.to_dict(), sort_keys=True, default=str),
-                               "removed_particles": self.removed, "prepared_file": self.prepared_file})
+        checkpoint.RunCheckpoint.save(self.ckpt, self.state, self.contacts, self.bonds, radius=self.model.radius_np,
+                                      material=self.model.material_np, record=self.rec, scene_json=self.cfg.to_json(),
+                                      removed_particles=self.removed, prepared_file=self.prepared_file)
         self.t_io += time.perf_counter() - t0
 
     def dataset(self, n: int, complete: bool, wall: float = 0.0) -> xr.Dataset:
@@ -522,7 +520,7 @@ class Run:
                 "bond_count_initial": self.bonds.count if self.bonds is not None else 0,
                 "bond_radius": bp.radius if bp else 0.0, "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 "particles_inside_walls": json.dumps(self.inside),
-                "scene_json": json.dumps(cfg.to_dict(), sort_keys=True, default=str),
+                "scene_json": cfg.to_json(),
             })
 
     def _write(self, n, complete, wall=0.0) -> Path:

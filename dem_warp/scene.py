@@ -231,6 +231,10 @@ class SceneConfig:
         d["interactions"] = [[a, b, dataclasses.asdict(i)] for a, b, i in self.interactions]
         return d
 
+    def to_json(self) -> str:
+        """The scene as canonical JSON (sorted keys): stored in run files and checkpoints, compared on resume."""
+        return json.dumps(self.to_dict(), sort_keys=True, default=str)
+
     def preparation_key(self) -> str:
         """Hash of everything the 0-moment state depends on (not the vibration)."""
         d = self.to_dict()
