@@ -28,6 +28,17 @@ MOTION_SINE = wp.constant(1)
 MOTION_VELOCITY = wp.constant(2)
 
 
+def launch(kernel, dim: int, device, **named):
+    """wp.launch with the kernel's arguments by name: every parameter must be given, none other; two
+    arguments of one type cannot be swapped unnoticed (as they can in a positional list)."""
+    names = [a.label for a in kernel.adj.args]
+    missing = [n for n in names if n not in named]
+    extra = [n for n in named if n not in names]
+    if missing or extra:
+        raise TypeError(f"{kernel.key}: missing arguments {missing}, unknown arguments {extra}")
+    wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device)
+
+
 @wp.struct
 class Particles:
     radius: wp.array(dtype=float)
@@ -405,6 +416,13 @@ def bonded_pair(bonds: BondList, i: int, j: int):
     return found
 
 
+def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim):
+    """bond_kernel over the bond list ``bonds`` (Bonds): forces into state.f/torque/load when ``direct``."""
+    launch(bond_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, radius=model.particles.radius,
+           bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, f_out=state.f, t_out=state.torque,
+           load_out=state.load, probes=probes, n_items=bonds.count, chunk=chunk, halt=halt)
+
+
 @wp.kernel
 def force_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -590,6 +608,17 @@ def kahan_add(s: wp.vec3, c: wp.vec3, inc: wp.vec3):
     return t, c_new
 
 
+def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim):
+    """force_kernel: contact, wall and (use_bonds) gathered bond forces on every particle into state.f/torque/
+    rolling/load."""
+    launch(force_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, f_ext=state.f_ext,
+           particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
+           gravity=wp.vec3(*model.gravity), nbr=contacts.list, walls=model.wall_data, wall_shear=contacts.wall_shear,
+           wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds, contact_bonded=contact_bonded,
+           probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
+           half=half, n_items=model.particle_count, chunk=chunk, halt=halt)
+
+
 @wp.kernel
 def integrate_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -659,3 +688,11 @@ def integrate_kernel(
         x_comp[i] = xc
         if wp.length_sq(xi - x_ref[i]) > half_skin_sq:
             rebuild[0] = 1
+
+
+def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim):
+    """integrate_kernel: one symplectic Euler step of every particle; flags a rebuild past half the skin."""
+    launch(integrate_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, x_comp=state.x_comp,
+           v_comp=state.v_comp, f=state.f, tq=state.torque, roll=state.rolling, particles=model.particles,
+           damping=damping, dt=dt, x_ref=contacts.x_ref, half_skin_sq=(0.5 * contacts.skin) ** 2,
+           rebuild=contacts.rebuild_flag, n_items=model.particle_count, chunk=chunk, halt=halt)

@@ -455,19 +455,13 @@ class Solver:
             state.rolling.zero_()
             state.load.zero_()
         if b.count:
-            wp.launch(K.bond_kernel, dim=self._dim(b.count),
-                      inputs=[state.x, state.v, state.omega, m.particles.radius, b.data, b.params, self.dt, self.half,
-                              state.f, state.torque, state.load, self.probes, b.count, self.chunk, halt], device=d)
-        wp.launch(K.force_kernel, dim=self._dim(n),
-                  inputs=[state.x, state.v, state.omega, state.f_ext, m.particles, m.pair_params, m.material_count,
-                          wp.vec3(*m.gravity), contacts.list, m.wall_data, contacts.wall_shear, contacts.wall_mask, b.data,
-                          int(b.count > 0 and not self.half), int(self.contact_while_bonded or b.count == 0), self.probes, self.dt, state.f, state.torque, state.rolling, state.load,
-                          self.half, n, self.chunk, halt],
-                  device=d)
-        wp.launch(K.integrate_kernel, dim=self._dim(n),
-                  inputs=[state.x, state.v, state.omega, state.x_comp, state.v_comp, state.f, state.torque, state.rolling, m.particles,
-                          self.damping, self.dt, contacts.x_ref, (0.5 * contacts.skin) ** 2, contacts.rebuild_flag,
-                          n, self.chunk, halt], device=d)
+            K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=self.half, chunk=self.chunk, halt=halt,
+                           dim=self._dim(b.count))
+        K.launch_forces(state, m, contacts, b, self.probes, dt=self.dt, use_bonds=int(b.count > 0 and not self.half),
+                        contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half, chunk=self.chunk,
+                        halt=halt, dim=self._dim(n))
+        K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
+                           dim=self._dim(n))
         wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt, halt, self._steps_dev], device=d)
 
 
