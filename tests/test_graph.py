@@ -55,9 +55,23 @@ def snapshot(model, state, c):
             "pairs": c.pairs(), "steps": state.step_count, "rebuilds": c.rebuild_count}
 
 
-def assert_same(a, b, device):
+def assert_same(a, b, device, half=0):
+    """Bitwise equality, except the sums made of atomics on CUDA, whose order (and so the last bits) varies
+    from run to run: the wall forces always, and with the half list (half = 1: each pair's reaction is an
+    atomic add to j; the CPU's layout, deterministic there because the CPU runs serially) every particle's
+    force.  There the state drifts by rounding alone: per step each quantity moves by one float32 rounding
+    of its magnitude at most, so after n steps |a - b| <= n eps max|a| for x, v, omega.  The force and the
+    histories that follow it (wall shear springs, bond forces) are not compared: they follow the overlaps
+    through stiff laws, and an ulp of position is a large part of a micrometre overlap; integers (pairs,
+    rebuilds, steps) stay exact."""
+    atomics = device != "cpu" and half == 1
     for k in a:
-        if k == "wall_f" and device != "cpu":
+        if atomics and k in ("x", "v", "w"):
+            n = a["steps"]
+            np.testing.assert_allclose(a[k], b[k], rtol=0, atol=n * F32_EPS * np.abs(a[k]).max(), err_msg=k)
+        elif atomics and k in ("f", "wall_shear", "bonds"):
+            continue
+        elif k == "wall_f" and device != "cpu":
             # wall sums are atomics on CUDA: their order, and so the last bits, vary from run to run;
             # rounding of a float32 sum of N terms: <= N eps |max term|
             n = len(a["x"])
@@ -81,7 +95,7 @@ def test_graph_equals_eager_with_rebuilds_bonds_and_moving_wall(device, half):
         out[graph]["bonds"] = bonds.data.fn.numpy()
     assert out[True]["steps"] == 337
     assert out[True]["rebuilds"] >= 2, "the window must contain in-graph rebuilds"
-    assert_same(out[False], out[True], device)
+    assert_same(out[False], out[True], device, half)
 
 
 def test_graph_overflow_halts_grows_and_matches_eager(device):
@@ -119,8 +133,8 @@ def test_slot_storage_orders_agree_bitwise_and_checkpoint_between_them(device, h
         solver.advance(state, c, bonds, 200)
         out[sm] = snapshot(model, state, c), checkpoint.collect(state, c, bonds), solver, c
     assert out[True][0]["rebuilds"] >= 2  # the first build and at least one inside the graph
-    assert_same(out[False][0], out[True][0], device)
-    for k in ("nbr_count", "nbr_index", "nbr_shear"):  # checkpoints are particle-major whatever the storage
+    assert_same(out[False][0], out[True][0], device, half)
+    for k in ("nbr_count", "nbr_index", "nbr_shear") if device == "cpu" or half == 0 else ("nbr_count", "nbr_index"):  # checkpoints are particle-major whatever the storage
         np.testing.assert_array_equal(out[False][1][k], out[True][1][k], err_msg=k)
     for src, dst in ((True, False), (False, True)):
         c2 = checkpoint.restore_contacts(out[dst][2], out[src][1])
