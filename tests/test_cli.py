@@ -29,6 +29,8 @@ def complete_file(path, value=1):
     ds = synthetic_run()
     ds.attrs["complete"] = value
     ds.attrs["samples_written"] = ds.sizes["time"] if value else 100
+    if not value:  # a stopped run's file holds the samples written so far
+        ds = ds.isel(time=slice(0, 100))
     path.parent.mkdir(parents=True, exist_ok=True)
     ds.to_netcdf(path)
     return path

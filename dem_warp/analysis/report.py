@@ -24,7 +24,8 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     for f in files:
         try:
             with xr.open_dataset(f) as ds:
-                done = int(ds.attrs.get("complete", 0)), int(ds.attrs.get("samples_written", 0)), ds.sizes.get("time", 0)
+                total = round(float(ds.attrs.get("duration", 0)) * float(ds.attrs.get("sample_rate", 0)))
+                done = int(ds.attrs.get("complete", 0)), int(ds.attrs.get("samples_written", 0)), total
         except (OSError, ValueError) as e:
             log(f"analyze: warning: skipped {f}: not a readable run file ({e})")
             continue

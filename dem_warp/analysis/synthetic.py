@@ -33,5 +33,6 @@ def synthetic_run(*, amplitude=0.01, frequency=11.0, soil_depth=0.3, duration=1.
     ds = run_dataset(time=t, distance=d, kind=["probe"] * len(d), pressure=p, board_displacement=disp,
                      board_force_vector=np.zeros((len(t), 3)), direction=(1.0, 0.0, 0.0), amplitude=amplitude,
                      frequency=frequency, soil_depth=soil_depth, snapshots=snaps,
-                     attrs={"complete": 1, "scene": "synthetic", "samples_written": len(t)})
+                     attrs={"complete": 1, "scene": "synthetic", "samples_written": len(t), "duration": duration,
+                            "sample_rate": sample_rate})
     return ds
