@@ -25,6 +25,10 @@ class Material:
     """Shear modulus G [Pa]."""
     poisson_ratio: float
     """Poisson ratio nu [-], in (-1, 0.5)."""
+    rigid: bool = False
+    """A rigid wall material: its compliance drops out of the contact (E* and G* are the particle's own,
+    1/E* = (1 - nu_p^2)/E_p); walls only, a particle of a rigid material is refused.  Its G and nu still
+    define the material (and its Rayleigh step is not used)."""
 
     def __post_init__(self):
         check_range(f"materials.{self.name}.density", self.density, 0.0, lo_open=True)
@@ -53,17 +57,17 @@ class Interaction:
 
 
 def effective_youngs(a: Material, b: Material | None) -> float:
-    """1/E* = (1-nu_a^2)/E_a + (1-nu_b^2)/E_b; b=None is a rigid partner."""
+    """1/E* = (1-nu_a^2)/E_a + (1-nu_b^2)/E_b; b = None or a rigid material is a rigid partner."""
     s = (1.0 - a.poisson_ratio**2) / a.youngs_modulus
-    if b is not None:
+    if b is not None and not b.rigid:
         s += (1.0 - b.poisson_ratio**2) / b.youngs_modulus
     return 1.0 / s
 
 
 def effective_shear(a: Material, b: Material | None) -> float:
-    """1/G* = 2(2-nu_a)(1+nu_a)/E_a + 2(2-nu_b)(1+nu_b)/E_b (EDEM's form)."""
+    """1/G* = 2(2-nu_a)(1+nu_a)/E_a + 2(2-nu_b)(1+nu_b)/E_b (EDEM's form); b = None or rigid: a rigid partner."""
     s = 2.0 * (2.0 - a.poisson_ratio) * (1.0 + a.poisson_ratio) / a.youngs_modulus
-    if b is not None:
+    if b is not None and not b.rigid:
         s += 2.0 * (2.0 - b.poisson_ratio) * (1.0 + b.poisson_ratio) / b.youngs_modulus
     return 1.0 / s
 
@@ -124,13 +128,14 @@ class MaterialTable:
 
         Returns dict with E_star, G_star, beta, mu_s, mu_r and a boolean
         ``defined``.  ``rigid[m]`` marks wall materials treated as rigid
-        partners (their own elasticity ignored) -- False by default: walls use
-        their material's E and nu in the mixing, as EDEM does.
+        partners (their own elasticity ignored); by default each material's
+        ``rigid`` flag (False unless set: walls use their material's E and nu
+        in the mixing, as EDEM does).
         """
         m = len(self.materials)
         out = {k: np.zeros((m, m)) for k in ("E_star", "G_star", "beta", "mu_s", "mu_r")}
         out["defined"] = np.zeros((m, m), dtype=bool)
-        rigid = np.zeros(m, dtype=bool) if rigid is None else rigid
+        rigid = np.array([mt.rigid for mt in self.materials], dtype=bool) if rigid is None else rigid
         for a in range(m):
             for b in range(m):
                 it = self.interaction(a, b)

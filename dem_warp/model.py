@@ -221,6 +221,10 @@ class Model:
         pa = builder.materials.pair_arrays()
         used = set(np.unique(mat).tolist())
         for a in used:
+            if mats[a].rigid:
+                raise ConfigError(f"materials.{mats[a].name}.rigid", True,
+                                  "only walls may be rigid: give the particles a material with rigid = false")
+        for a in used:
             for b in used | set(self.wall_material.tolist()):
                 if not pa["defined"][a, b]:
                     raise ConfigError(

@@ -227,7 +227,9 @@ class SceneConfig:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["materials"] = {k: dataclasses.asdict(v) for k, v in self.materials.items()}
+        # rigid only when set: the hashes (and so the file names) of scenes without it stay as they were
+        d["materials"] = {k: {f: x for f, x in dataclasses.asdict(v).items() if f != "rigid" or x}
+                          for k, v in self.materials.items()}
         d["interactions"] = [[a, b, dataclasses.asdict(i)] for a, b, i in self.interactions]
         return d
 
@@ -345,13 +347,17 @@ def from_dict(raw: dict, source: str = "", *, check_files: bool = True) -> Scene
     for name, m in (raw.get("materials") or {}).items():
         if not isinstance(m, dict):
             raise ConfigError(f"materials.{name}", m, "a table with density, shear_modulus, poisson_ratio")
-        extra = set(m) - {"name", "density", "shear_modulus", "poisson_ratio"}
+        extra = set(m) - {"name", "density", "shear_modulus", "poisson_ratio", "rigid"}
         if extra:
-            raise ConfigError(f"materials.{name}.{sorted(extra)[0]}", m[sorted(extra)[0]], "unknown key; known: density, shear_modulus, poisson_ratio")
+            raise ConfigError(f"materials.{name}.{sorted(extra)[0]}", m[sorted(extra)[0]],
+                              "unknown key; known: density, shear_modulus, poisson_ratio, rigid")
+        if not isinstance(m.get("rigid", False), bool):
+            raise ConfigError(f"materials.{name}.rigid", m["rigid"], "true or false")
         try:
             mats[name] = Material(name, parse(m["density"], "kg/m3", f"materials.{name}.density"),
                                   parse(m["shear_modulus"], "Pa", f"materials.{name}.shear_modulus"),
-                                  parse(m["poisson_ratio"], "", f"materials.{name}.poisson_ratio"))
+                                  parse(m["poisson_ratio"], "", f"materials.{name}.poisson_ratio"),
+                                  rigid=m.get("rigid", False))
         except KeyError as e:
             raise ConfigError(f"materials.{name}.{e.args[0]}", None, "required") from None
     if not mats:
@@ -474,6 +480,9 @@ def validate(c: SceneConfig, *, check_files: bool = True):
                    ("board.material", c.board.material), ("sensor.material", c.sensor.material)):
         if m not in names:
             raise ConfigError(key, m, f"unknown material; known: {sorted(names)}")
+    if c.materials[c.soil.material].rigid:
+        raise ConfigError(f"materials.{c.soil.material}.rigid", True, "the soil's material cannot be rigid (only walls: "
+                          "bin, board, sensor)")
     pairs = {(a, b) for a, b, _ in c.interactions} | {(b, a) for a, b, _ in c.interactions}
     for other, key in ((c.soil.material, "soil"), (c.bin.material, "bin"), (c.board.material, "board"),
                        (c.sensor.material, "sensor")):

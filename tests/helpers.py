@@ -4,14 +4,14 @@ import numpy as np
 import dem_warp as dw
 from dem_warp import geometry
 
-RIGID_G = 1e25  # shear modulus [Pa] of a "rigid" wall material: E_wall -> inf
+RIGID_G = 1e25  # shear modulus [Pa] of a nearly rigid material (E -> inf), to check Material.rigid against
 
 
 def builder(materials, interactions, gravity=(0.0, 0.0, 0.0)):
-    """materials: dict name -> (density, G, nu); interactions: dict (a, b) -> (e, mu_s, mu_r)."""
+    """materials: dict name -> (density, G, nu[, rigid]); interactions: dict (a, b) -> (e, mu_s, mu_r)."""
     b = dw.ModelBuilder(gravity=gravity)
-    for name, (rho, g, nu) in materials.items():
-        b.add_material(dw.Material(name, rho, g, nu))
+    for name, m in materials.items():
+        b.add_material(dw.Material(name, *m))
     for (a, c), (e, mus, mur) in interactions.items():
         b.set_interaction(a, c, dw.Interaction(e, mus, mur))
     return b

@@ -31,14 +31,15 @@ def hertz_reference(m_star, r_star, e_star, v):
     return dmax, fmax, tc
 
 
-def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact=400, mu_r=0.0):
+def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact=400, mu_r=0.0, wall_mat=None):
     """Sphere(s) of ``mat`` = (rho, G, nu) colliding head-on (or on a rigid wall).
 
     Returns dict with max overlap, max normal force, contact duration and
     the velocities/spins after separation, plus the reference numbers.
     """
     rho, g, nu = mat
-    mats = {"s": mat, "w": (rho, RIGID_G, 0.3)}
+    wall_mat = wall_mat or (rho, g, nu, True)  # a rigid plane (Material.rigid)
+    mats = {"s": mat, "w": wall_mat}
     b = builder(mats, {("s", "s"): (e, mu, mu_r), ("s", "w"): (e, mu, mu_r)})
     m = rho * 4 / 3 * math.pi * radius**3
     sm = dw.Material("s", *mat)
@@ -46,7 +47,7 @@ def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact
         floor(b, "w")
         b.add_particles([[0.0, 0.0, radius * 1.0001]], radius, "s", velocity=[[vt, 0.0, -v]])
         m_star, r_star = m, radius
-        e_star = effective_youngs(sm, dw.Material("w", rho, RIGID_G, 0.3))
+        e_star = effective_youngs(sm, dw.Material("w", *wall_mat))
     else:
         gap = radius * 1.0001
         b.add_particles([[-gap, 0, 0], [gap, 0, 0]], radius, "s", velocity=[[v / 2, 0, 0], [-v / 2, 0, 0]])
@@ -133,7 +134,7 @@ def test_restitution(device, e):
     res = impact(device, mat, r, v, wall=True, e=e)
     measured = res["v_after"][2] / v
     sm = dw.Material("s", *mat)
-    e_star = effective_youngs(sm, dw.Material("w", 1.0, RIGID_G, 0.3))
+    e_star = effective_youngs(sm, None)  # a rigid plane
     m = mat[0] * 4 / 3 * math.pi * r**3
     ref = restitution_reference(e, m, r, e_star, v)
     assert ref == pytest.approx(e, abs=1e-6)
@@ -161,3 +162,25 @@ def test_oblique_impact_sliding(device, ratio):
     # the Mindlin spring sticks briefly at first touch before sliding: a few per cent
     assert abs(res["w_after"][1]) == pytest.approx(w_ref, rel=0.03)
     assert res["v_after"][0] == pytest.approx(vt_ref, rel=0.01)
+
+
+def test_rigid_wall_is_the_stiff_limit_and_differs_from_an_elastic_one(device):
+    """Material.rigid drops the wall's compliance: 1/E* = (1 - nu^2)/E of the sphere alone.  The same impact
+    on a wall of G = 1e25 Pa (compliance ~1e-25 of the sphere's) must agree to float32 rounding; on a wall of
+    the sphere's own material E* halves and the Hertz maximum overlap, delta_max ~ E*^(-2/5), grows by
+    2^(2/5) = 1.3195 (to a few dt/t_c)."""
+    rigid = impact(device, AL, 0.10, 0.2, wall=True)
+    stiff = impact(device, AL, 0.10, 0.2, wall=True, wall_mat=(AL[0], RIGID_G, 0.3))
+    same = impact(device, AL, 0.10, 0.2, wall=True, wall_mat=AL)
+    assert rigid["dmax_ref"] == pytest.approx(stiff["dmax_ref"], rel=1e-12)
+    assert rigid["dmax"] == pytest.approx(stiff["dmax"], rel=1e-5)
+    assert rigid["dmax"] == pytest.approx(rigid["dmax_ref"], rel=4.0 / 400)
+    assert same["dmax"] / rigid["dmax"] == pytest.approx(2 ** 0.4, rel=4.0 / 400)
+
+
+def test_particles_of_a_rigid_material_are_refused():
+    from dem_warp.errors import ConfigError
+    b = builder({"w": (7800.0, 8e10, 0.3, True)}, {("w", "w"): (0.5, 0.3, 0.0)})
+    b.add_particles([[0.0, 0.0, 0.0]], 0.01, "w")
+    with pytest.raises(ConfigError, match="materials.w.rigid"):
+        b.finalize("cpu")

@@ -24,12 +24,30 @@ from scenes import QUICKSTART, ROOT
     ("interactions=[{pair=['soil','soil'], restitution=0.25, static_friction=0.4}]", "interactions[0].rolling_friction"),
     ("interactions=[{pair=['soil','soil'], restitution=0.25, static_frction=0.4, rolling_friction=0.1}]",
      "interactions[0].static_frction"),
+    ("materials.steel.rigid=3", "materials.steel.rigid"),
+    ("materials.soil.rigid=true", "materials.soil.rigid"),  # only walls may be rigid
 ])
 def test_bad_scene_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
         load_scene(QUICKSTART, [override])
     assert e.value.key == key
     assert key in str(e.value)
+
+
+def test_a_rigid_wall_material_from_the_scene():
+    """materials.X.rigid = true reaches the model: the soil-steel pair's E* is the soil's own,
+    1/E* = (1 - nu_s^2)/E_s (the wall's compliance dropped)."""
+    from dem_warp.factory import build_model
+    cfg = load_scene(QUICKSTART, ["materials.steel.rigid=true"])
+    assert cfg.materials["steel"].rigid and not cfg.materials["soil"].rigid
+    assert "rigid" not in cfg.to_dict()["materials"]["soil"]  # unset: file names of existing scenes unchanged
+    m = build_model(cfg, np.array([[0.05, 0.05, 0.05]]), np.array([cfg.soil.radius]), "cpu")
+    soil = cfg.materials["soil"]
+    names = list(cfg.materials)
+    e_star = m.pair_params.numpy()["E_star"].reshape(m.material_count, m.material_count)
+    e_pair = e_star[names.index("soil"), names.index("steel")]
+    assert e_pair == pytest.approx(soil.youngs_modulus / (1 - soil.poisson_ratio**2), rel=1e-6)  # float32 table
+    assert e_star[names.index("soil"), names.index("plastic")] < e_pair  # an elastic wall stays compliant
 
 
 def test_study_step_is_checked_against_the_bond_bound():

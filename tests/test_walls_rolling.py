@@ -7,7 +7,7 @@ import pytest
 import dem_warp as dw
 from dem_warp import geometry
 
-from helpers import RIGID_G, builder, floor
+from helpers import builder, floor
 
 G = 9.81
 # a soft soil-like sphere: Rayleigh step ~5e-4 s for R = 1 cm keeps the tests short
@@ -16,7 +16,7 @@ SOFT = (2600.0, 1.0e7, 0.3)
 
 def sphere_on_floor(device, *, mu_s, mu_r, e=0.5, v0=(0.0, 0.0, 0.0), w0=(0.0, 0.0, 0.0), motion=None, r=0.01,
                     gravity=(0.0, 0.0, -G)):
-    b = builder({"s": SOFT, "w": (7800.0, RIGID_G, 0.3)}, {("s", "s"): (e, mu_s, mu_r), ("s", "w"): (e, mu_s, mu_r)},
+    b = builder({"s": SOFT, "w": (7800.0, 7.0e10, 0.3, True)}, {("s", "s"): (e, mu_s, mu_r), ("s", "w"): (e, mu_s, mu_r)},
                 gravity=gravity)
     floor(b, "w", motion=motion)
     m = SOFT[0] * 4 / 3 * math.pi * r**3
