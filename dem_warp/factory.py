@@ -63,7 +63,7 @@ def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
 
 
 def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time=0.0, sensor=False, velocity=None):
-    b = ModelBuilder(gravity=cfg.gravity)
+    b = ModelBuilder(gravity=cfg.gravity, normal_force=cfg.contact.normal_force)
     add_materials(b, cfg)
     b.add_particles(x, radius, cfg.soil.material, velocity=velocity)
     add_walls(b, cfg, moving=moving, start_time=start_time, sensor=sensor)

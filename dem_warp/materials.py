@@ -123,15 +123,20 @@ class MaterialTable:
     def interaction(self, a: int, b: int) -> Interaction | None:
         return self.interactions.get((min(a, b), max(a, b)))
 
-    def pair_arrays(self, rigid: np.ndarray | None = None):
+    def pair_arrays(self, rigid: np.ndarray | None = None, normal_force: str = "edem"):
         """Pair constants as numpy arrays of shape [M, M] (M materials).
 
         Returns dict with E_star, G_star, beta, mu_s, mu_r and a boolean
         ``defined``.  ``rigid[m]`` marks wall materials treated as rigid
         partners (their own elasticity ignored); by default each material's
         ``rigid`` flag (False unless set: walls use their material's E and nu
-        in the mixing, as EDEM does).
+        in the mixing, as EDEM does).  ``normal_force``: "edem" (beta of
+        damping_beta, the force may pull) or "clipped" (beta of clipped_beta,
+        the force never pulls; laws/normal.py).
         """
+        from .laws.normal import clipped_beta
+        if normal_force not in ("edem", "clipped"):
+            raise ConfigError("contact.normal_force", normal_force, '"edem" or "clipped"')
         m = len(self.materials)
         out = {k: np.zeros((m, m)) for k in ("E_star", "G_star", "beta", "mu_s", "mu_r")}
         out["defined"] = np.zeros((m, m), dtype=bool)
@@ -147,7 +152,8 @@ class MaterialTable:
                     ma, mb = self.materials[b], None
                 out["E_star"][a, b] = effective_youngs(ma, mb)
                 out["G_star"][a, b] = effective_shear(ma, mb)
-                out["beta"][a, b] = damping_beta(it.restitution)
+                out["beta"][a, b] = (clipped_beta(it.restitution) if normal_force == "clipped"
+                                     else damping_beta(it.restitution))
                 out["mu_s"][a, b] = it.static_friction
                 out["mu_r"][a, b] = it.rolling_friction
                 out["defined"][a, b] = True

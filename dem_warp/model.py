@@ -98,8 +98,11 @@ class Wall:
 
 
 class ModelBuilder:
-    def __init__(self, gravity=(0.0, 0.0, -9.81)):
+    def __init__(self, gravity=(0.0, 0.0, -9.81), normal_force: str = "edem"):
+        """``normal_force``: "edem" (the damped normal force may pull at the end of a contact, as in EDEM) or
+        "clipped" (it never pulls; beta recalibrated so the restitution is kept; docs/physics.md)."""
         self.gravity = tuple(float(g) for g in gravity)
+        self.normal_force = normal_force
         self.materials = MaterialTable()
         self._pos, self._rad, self._mat, self._vel, self._fixed = [], [], [], [], []
         self.walls: list[Wall] = []
@@ -218,7 +221,7 @@ class Model:
         self.wall_data = wd
 
         # pair table: every material pair that can meet must be defined
-        pa = builder.materials.pair_arrays()
+        pa = builder.materials.pair_arrays(normal_force=builder.normal_force)
         used = set(np.unique(mat).tolist())
         for a in used:
             if mats[a].rigid:
@@ -238,6 +241,7 @@ class Model:
                 pp.E_star = float(pa["E_star"][a, b])
                 pp.G_star = float(pa["G_star"][a, b])
                 pp.beta = float(pa["beta"][a, b])
+                pp.clip = int(builder.normal_force == "clipped")
                 pp.mu_s = float(pa["mu_s"][a, b])
                 pp.mu_r = float(pa["mu_r"][a, b])
                 table.append(pp)

@@ -160,6 +160,13 @@ class OutputConfig:
 
 
 @dataclass(frozen=True)
+class ContactConfig:
+    normal_force: str = "edem"
+    """"edem": the damped normal force may pull at the end of a contact (EDEM, LIGGGHTS' default);
+    "clipped": it never pulls, beta recalibrated so the restitution is kept (docs/physics.md)."""
+
+
+@dataclass(frozen=True)
 class DesignConfig:
     amplitude: tuple = q("m", (0.005, 0.0075, 0.01, 0.0125, 0.015))
     frequency: tuple = q("Hz", (7.0, 9.0, 11.0, 13.0, 15.0))
@@ -181,6 +188,7 @@ class SceneConfig:
     prepare: PrepareConfig = PrepareConfig()
     output: OutputConfig = OutputConfig()
     design: DesignConfig = DesignConfig()
+    contact: ContactConfig = ContactConfig()
     description: str = ""
     gravity: tuple = (0.0, 0.0, -9.81)
     source: str = ""
@@ -231,6 +239,8 @@ class SceneConfig:
         d["materials"] = {k: {f: x for f, x in dataclasses.asdict(v).items() if f != "rigid" or x}
                           for k, v in self.materials.items()}
         d["interactions"] = [[a, b, dataclasses.asdict(i)] for a, b, i in self.interactions]
+        if self.contact == ContactConfig():  # the default law: hashes and run files of such scenes stay as they were
+            d.pop("contact")
         return d
 
     def to_json(self) -> str:
@@ -240,7 +250,7 @@ class SceneConfig:
     def preparation_key(self) -> str:
         """Hash of everything the 0-moment state depends on (not the vibration)."""
         d = self.to_dict()
-        keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity")}
+        keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity", "contact") if k in d}
         if isinstance(keep["soil"].get("bonds"), dict):  # how bonds act in runs does not change the state
             keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
                                                      if k != "contact_while_bonded"})
@@ -259,7 +269,7 @@ class SceneConfig:
         """Hash of everything the settled, struck-off, unbonded bed depends on (not dt itself, nor the
         bonds or the relaxation: changing those reuses the settled stage)."""
         d = self.to_dict()
-        keep = {k: d[k] for k in ("materials", "interactions", "bin", "gravity")}
+        keep = {k: d[k] for k in ("materials", "interactions", "bin", "gravity", "contact") if k in d}
         keep["soil"] = {k: v for k, v in d["soil"].items() if k != "bonds"}
         keep["prepare"] = {k: v for k, v in d["prepare"].items() if k not in ("relax_time", "dt_factor", "settle_dt")}
         keep["settle_dt"] = self.settle_dt
@@ -390,7 +400,7 @@ def from_dict(raw: dict, source: str = "", *, check_files: bool = True) -> Scene
     kw = {}
     for sec, cls in (("bin", BinConfig), ("soil", SoilConfig), ("board", BoardConfig), ("time", TimeConfig),
                      ("sensor", SensorConfig), ("probes", ProbeConfig), ("prepare", PrepareConfig),
-                     ("output", OutputConfig), ("design", DesignConfig)):
+                     ("output", OutputConfig), ("design", DesignConfig), ("contact", ContactConfig)):
         if sec in raw:
             kw[sec] = _build(cls, raw[sec], sec)
         elif sec in ("bin", "soil", "board", "time"):
@@ -480,6 +490,8 @@ def validate(c: SceneConfig, *, check_files: bool = True):
                    ("board.material", c.board.material), ("sensor.material", c.sensor.material)):
         if m not in names:
             raise ConfigError(key, m, f"unknown material; known: {sorted(names)}")
+    if c.contact.normal_force not in ("edem", "clipped"):
+        raise ConfigError("contact.normal_force", c.contact.normal_force, '"edem" or "clipped"')
     if c.materials[c.soil.material].rigid:
         raise ConfigError(f"materials.{c.soil.material}.rigid", True, "the soil's material cannot be rigid (only walls: "
                           "bin, board, sensor)")

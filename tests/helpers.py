@@ -7,9 +7,9 @@ from dem_warp import geometry
 RIGID_G = 1e25  # shear modulus [Pa] of a nearly rigid material (E -> inf), to check Material.rigid against
 
 
-def builder(materials, interactions, gravity=(0.0, 0.0, 0.0)):
+def builder(materials, interactions, gravity=(0.0, 0.0, 0.0), normal_force="edem"):
     """materials: dict name -> (density, G, nu[, rigid]); interactions: dict (a, b) -> (e, mu_s, mu_r)."""
-    b = dw.ModelBuilder(gravity=gravity)
+    b = dw.ModelBuilder(gravity=gravity, normal_force=normal_force)
     for name, m in materials.items():
         b.add_material(dw.Material(name, *m))
     for (a, c), (e, mus, mur) in interactions.items():

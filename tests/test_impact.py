@@ -31,7 +31,8 @@ def hertz_reference(m_star, r_star, e_star, v):
     return dmax, fmax, tc
 
 
-def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact=400, mu_r=0.0, wall_mat=None):
+def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact=400, mu_r=0.0, wall_mat=None,
+           normal_force="edem"):
     """Sphere(s) of ``mat`` = (rho, G, nu) colliding head-on (or on a rigid wall).
 
     Returns dict with max overlap, max normal force, contact duration and
@@ -40,7 +41,7 @@ def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact
     rho, g, nu = mat
     wall_mat = wall_mat or (rho, g, nu, True)  # a rigid plane (Material.rigid)
     mats = {"s": mat, "w": wall_mat}
-    b = builder(mats, {("s", "s"): (e, mu, mu_r), ("s", "w"): (e, mu, mu_r)})
+    b = builder(mats, {("s", "s"): (e, mu, mu_r), ("s", "w"): (e, mu, mu_r)}, normal_force=normal_force)
     m = rho * 4 / 3 * math.pi * radius**3
     sm = dw.Material("s", *mat)
     if wall:
@@ -60,6 +61,7 @@ def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact
     solver = dw.Solver(model, dt=dt, skin=0.2 * radius)
     contacts = solver.contacts(state)
     dmax = fmax = 0.0
+    fmin = math.inf  # least normal force during the contact (negative: the damping pulls)
     steps_in = 0
     started = False
     for _ in range(20 * n_per_contact):
@@ -76,9 +78,10 @@ def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact
             steps_in += 1
             dmax = max(dmax, delta)
             fmax = max(fmax, f)
+            fmin = min(fmin, state.f.numpy()[0, 2] if wall else -state.f.numpy()[0, 0])
         elif started:
             break
-    return dict(dmax=dmax, fmax=fmax, tc=steps_in * dt, dmax_ref=dmax_ref, fmax_ref=fmax_ref, tc_ref=tc_ref, dt=dt,
+    return dict(dmax=dmax, fmax=fmax, fmin=fmin, tc=steps_in * dt, dmax_ref=dmax_ref, fmax_ref=fmax_ref, tc_ref=tc_ref, dt=dt,
                 v_after=state.v.numpy()[0].astype(float), w_after=state.omega.numpy()[0].astype(float))
 
 
@@ -184,3 +187,34 @@ def test_particles_of_a_rigid_material_are_refused():
     b.add_particles([[0.0, 0.0, 0.0]], 0.01, "w")
     with pytest.raises(ConfigError, match="materials.w.rigid"):
         b.finalize("cpu")
+
+
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
+def test_clipped_normal_force_keeps_the_restitution_and_never_pulls(device, e):
+    """normal_force = "clipped": the total normal force is max(F_n + F_n^d, 0) and beta = clipped_beta(e),
+    solved so that the clipped law rebounds at e (the dimensionless contact returns e to 1e-9); the DEM run
+    must rebound at e to a few dt/t_c and the force on the sphere never point into the wall."""
+    from dem_warp.laws.normal import _rebound_ratio_clipped, clipped_beta
+    assert _rebound_ratio_clipped(clipped_beta(e)) == pytest.approx(e, abs=1e-9)
+    res = impact(device, AL, 0.01, 1.0, wall=True, e=e, normal_force="clipped")
+    assert res["v_after"][2] / 1.0 == pytest.approx(e, abs=3.0 / 400)
+    assert res["fmin"] >= 0.0
+    edem = impact(device, AL, 0.01, 1.0, wall=True, e=e)
+    assert edem["fmin"] < 0.0  # the EDEM law pulls at the end of the contact
+
+
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
+def test_oblique_sliding_impact_with_the_clipped_normal_force(device, e):
+    """Gross sliding throughout (v_t / v_n = 4 > 7 mu (1 + e) / 2 = 2.66 at mu = 0.4, e = 0.9), rigid-body
+    impulse closed forms: normal impulse (1 + e) m v_n, all repulsive with the clipped force, so
+
+        v_t' / v_t = 1 - mu (1 + e) / tan(theta)      (tan theta = v_t / v_n)
+        omega'     = 5 mu (1 + e) v_n / (2 R)
+
+    to 1 % (the lever arm is R - delta at the wall: delta / R ~ 1e-3 here)."""
+    mu, vn, r = 0.4, 1.0, 0.0025
+    vt = 4.0 * vn
+    res = impact(device, ALUMINA, r, vn, wall=True, e=e, mu=mu, vt=vt, normal_force="clipped")
+    assert res["v_after"][2] / vn == pytest.approx(e, abs=3.0 / 400)
+    assert res["v_after"][0] / vt == pytest.approx(1 - mu * (1 + e) / (vt / vn), rel=0.01)
+    assert abs(res["w_after"][1]) == pytest.approx(5 * mu * (1 + e) * vn / (2 * r), rel=0.01)

@@ -26,6 +26,7 @@ from scenes import QUICKSTART, ROOT
      "interactions[0].static_frction"),
     ("materials.steel.rigid=3", "materials.steel.rigid"),
     ("materials.soil.rigid=true", "materials.soil.rigid"),  # only walls may be rigid
+    ("contact.normal_force='clip'", "contact.normal_force"),
 ])
 def test_bad_scene_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
@@ -48,6 +49,25 @@ def test_a_rigid_wall_material_from_the_scene():
     e_pair = e_star[names.index("soil"), names.index("steel")]
     assert e_pair == pytest.approx(soil.youngs_modulus / (1 - soil.poisson_ratio**2), rel=1e-6)  # float32 table
     assert e_star[names.index("soil"), names.index("plastic")] < e_pair  # an elastic wall stays compliant
+
+
+def test_the_clipped_normal_force_from_the_scene_reaches_the_pair_table():
+    """[contact] normal_force = "clipped": every pair's beta is clipped_beta(e) and clip = 1; the default
+    scene keeps beta(e), clip = 0 and its file-name hashes."""
+    from dem_warp.factory import build_model
+    from dem_warp.laws.normal import clipped_beta, damping_beta
+    x = np.array([[0.05, 0.05, 0.05]])
+    base = load_scene(QUICKSTART)
+    cfg = load_scene(QUICKSTART, ["contact.normal_force='clipped'"])
+    assert cfg.preparation_key() != base.preparation_key() and "contact" not in base.to_dict()
+    names = list(cfg.materials)
+    i = names.index("soil")
+    e = [it.restitution for a, b, it in cfg.interactions if a == b == "soil"][0]
+    for c, beta in ((base, damping_beta(e)), (cfg, clipped_beta(e))):
+        m = build_model(c, x, np.array([c.soil.radius]), "cpu")
+        pp = m.pair_params.numpy()
+        k = i * m.material_count + i
+        assert pp["beta"][k] == pytest.approx(beta, rel=1e-6) and pp["clip"][k] == int(c is cfg)
 
 
 def test_study_step_is_checked_against_the_bond_bound():

@@ -21,6 +21,8 @@ def hertz_mindlin(delta: float, n: wp.vec3, v_rel: wp.vec3, xi_old: wp.vec3, dt:
     vn = wp.dot(v_rel, n)
     fn, s_n = hertz_normal(delta, vn, pp.E_star, r_star, m_star, pp.beta)
     fp = wp.max(fn, 0.0)
+    if pp.clip != 0:
+        fn = fp
     v_t = v_rel - vn * n
     ft, xi = mindlin_tangential(xi_old, n, v_t, dt, delta, fp, pp.G_star, r_star, m_star, pp.beta, pp.mu_s)
     return -fn * n + ft, ft, fp, xi
