@@ -423,9 +423,44 @@ def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim):
            load_out=state.load, probes=probes, n_items=bonds.count, chunk=chunk, halt=halt)
 
 
+@wp.func
+def closest_point_triangle64(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d):
+    """Closest point to p on the triangle abc, in float64 (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    zero = wp.float64(0.0)
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = wp.dot(ab, ap)
+    d2 = wp.dot(ac, ap)
+    if d1 <= zero and d2 <= zero:
+        return a
+    bp = p - b
+    d3 = wp.dot(ab, bp)
+    d4 = wp.dot(ac, bp)
+    if d3 >= zero and d4 <= d3:
+        return b
+    vc = d1 * d4 - d3 * d2
+    if vc <= zero and d1 >= zero and d3 <= zero:
+        return a + ab * (d1 / (d1 - d3))
+    cp = p - c
+    d5 = wp.dot(ab, cp)
+    d6 = wp.dot(ac, cp)
+    if d6 >= zero and d5 <= d6:
+        return c
+    vb = d5 * d2 - d1 * d6
+    if vb <= zero and d2 >= zero and d6 <= zero:
+        return a + ac * (d2 / (d2 - d6))
+    va = d3 * d6 - d5 * d4
+    if va <= zero and (d4 - d3) >= zero and (d5 - d6) >= zero:
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))
+    denom = wp.float64(1.0) / (va + vb + vc)
+    return a + ab * (vb * denom) + ac * (vc * denom)
+
+
 @wp.kernel
 def force_kernel(
     x: wp.array(dtype=wp.vec3),
+    x_comp: wp.array(dtype=wp.vec3),
     v: wp.array(dtype=wp.vec3),
     omega: wp.array(dtype=wp.vec3),
     f_ext: wp.array(dtype=wp.vec3),
@@ -530,15 +565,25 @@ def force_kernel(
             p_local = xi - walls.offset[w]
             touching = int(0)
             if (bits >> w) & 1 != 0:
-                q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri)
+                # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
+                # ulp); the distance to it in float64 from the compensated position x - x_comp, so the overlap's
+                # error is relative to the particle, not to the coordinates (a 10 um sphere on a plate at
+                # z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
+                q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
                 if q.result:
-                    c = wp.mesh_eval_position(walls.mesh[w], q.face, q.u, q.v)
-                    d = c - p_local
-                    dist = wp.length(d)
-                    delta = ri - dist
+                    mesh = wp.mesh_get(walls.mesh[w])
+                    p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
+                    c64 = closest_point_triangle64(p64, wp.vec3d(mesh.points[mesh.indices[3 * q.face]]),
+                                                   wp.vec3d(mesh.points[mesh.indices[3 * q.face + 1]]),
+                                                   wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
+                    d64 = c64 - p64
+                    dist64 = wp.length(d64)
+                    c = wp.vec3(c64)
+                    dist = float(dist64)
+                    delta = float(wp.float64(ri) - dist64)
                     if delta > 0.0 and dist > 0.0:
                         touching = 1
-                        n = d / dist
+                        n = wp.vec3(d64 / dist64)
                         pp = pairs[mat_i * material_count + walls.material[w]]
                         v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
                         fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
@@ -611,7 +656,8 @@ def kahan_add(s: wp.vec3, c: wp.vec3, inc: wp.vec3):
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim):
     """force_kernel: contact, wall and (use_bonds) gathered bond forces on every particle into state.f/torque/
     rolling/load."""
-    launch(force_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, f_ext=state.f_ext,
+    launch(force_kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
+           f_ext=state.f_ext,
            particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
            gravity=wp.vec3(*model.gravity), nbr=contacts.list, walls=model.wall_data, wall_shear=contacts.wall_shear,
            wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds, contact_bonded=contact_bonded,

@@ -218,3 +218,42 @@ def test_oblique_sliding_impact_with_the_clipped_normal_force(device, e):
     assert res["v_after"][2] / vn == pytest.approx(e, abs=3.0 / 400)
     assert res["v_after"][0] / vt == pytest.approx(1 - mu * (1 + e) / (vt / vn), rel=0.01)
     assert abs(res["w_after"][1]) == pytest.approx(5 * mu * (1 + e) * vn / (2 * r), rel=0.01)
+
+
+@pytest.mark.parametrize("z0", [0.0, 0.7])
+def test_small_sphere_overlap_on_a_large_plate_far_from_the_origin(device, z0):
+    """A 10 um glass sphere bouncing (e = 1) on a 1 m plate of two triangles at height z0: float32
+    coordinates of 0.7 m are 6e-8 m apart, three times the largest overlap (2.2e-8 m), so the overlap must
+    come from the compensated position (x - x_comp, float64) and the face in float64.  Elastic law
+    F = 4/3 E* sqrt(R) delta^(3/2), so delta_F = (F / (4/3 E* sqrt R))^(2/3) must equal the true overlap
+    R - (z - z_wall) to 1e-3 (float32 force: ~1e-7) while delta > delta_max / 10, and the rebound be 1 to
+    3 dt/t_c."""
+    R, v = 10e-6, 1.0
+    b = builder({"s": GLASS, "w": (2800.0, 2e10, 0.2, True)}, {("s", "s"): (1.0, 0, 0), ("s", "w"): (1.0, 0, 0)})
+    floor(b, "w", size=1.0, z=z0)
+    zw = float(np.float32(z0))
+    zi = np.float32(zw + R)
+    while float(zi) - zw < R:  # start just out of contact, exactly representable
+        zi = np.nextafter(zi, np.float32(np.inf))
+    b.add_particles([[0.71, 0.33, float(zi)]], R, "s", velocity=[[0, 0, -v]])
+    model = b.finalize(device)
+    state = model.state()
+    mass = GLASS[0] * 4 / 3 * math.pi * R**3
+    e_star = effective_youngs(dw.Material("s", *GLASS), None)
+    dmax_ref, _, tc = hertz_reference(mass, R, e_star, v)
+    solver = dw.Solver(model, dt=tc / 400, skin=0.2 * R)
+    c = solver.contacts(state)
+    worst = 0.0
+    for _ in range(4000):
+        # the step's force is evaluated at the position it starts from
+        z = float(state.x.numpy()[0, 2]) - float(state.x_comp.numpy()[0, 2])
+        delta = R - (z - zw)
+        solver.step(state, c)
+        if delta > 0.1 * dmax_ref:
+            fz = float(state.f.numpy()[0, 2])
+            delta_f = (fz / (4 / 3 * e_star * math.sqrt(R))) ** (2 / 3)
+            worst = max(worst, abs(delta_f / delta - 1))
+        if state.v.numpy()[0, 2] > 0 and delta < 0:
+            break
+    assert worst < 1e-3
+    assert state.v.numpy()[0, 2] / v == pytest.approx(1.0, abs=3.0 / 400)
