@@ -32,7 +32,7 @@ def hertz_reference(m_star, r_star, e_star, v):
 
 
 def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact=400, mu_r=0.0, wall_mat=None,
-           normal_force="edem"):
+           normal_force="edem", w0=(0.0, 0.0, 0.0)):
     """Sphere(s) of ``mat`` = (rho, G, nu) colliding head-on (or on a rigid wall).
 
     Returns dict with max overlap, max normal force, contact duration and
@@ -58,6 +58,7 @@ def impact(device, mat, radius, v, *, wall, e=1.0, mu=0.0, vt=0.0, n_per_contact
     dt = tc_ref / n_per_contact
     model = b.finalize(device)
     state = model.state()
+    state.omega.assign(np.tile(np.asarray(w0, np.float32), (model.particle_count, 1)))
     solver = dw.Solver(model, dt=dt, skin=0.2 * radius)
     contacts = solver.contacts(state)
     dmax = fmax = 0.0
@@ -257,3 +258,20 @@ def test_small_sphere_overlap_on_a_large_plate_far_from_the_origin(device, z0):
             break
     assert worst < 1e-3
     assert state.v.numpy()[0, 2] / v == pytest.approx(1.0, abs=3.0 / 400)
+
+
+@pytest.mark.parametrize("e", [0.1, 0.5, 0.9])
+def test_spinning_sphere_on_a_plane_with_the_clipped_normal_force(device, e):
+    """A sphere spinning at omega0 about y drops straight onto a plane (mu = 0.4): its contact point slips at
+    -R omega0 along x, and with R omega0 = 4 v_n > 7 mu (1 + e) v_n / 2 it slides throughout, so
+
+        v_x'   = mu (1 + e) v_n
+        omega' = omega0 - 5 mu (1 + e) v_n / (2 R)
+
+    to 1 % (normal impulse (1 + e) m v_n, all of it repulsive with the clipped force)."""
+    mu, vn, r = 0.4, 1.0, 0.0025
+    w0 = 4.0 * vn / r
+    res = impact(device, ALUMINA, r, vn, wall=True, e=e, mu=mu, normal_force="clipped", w0=(0.0, w0, 0.0))
+    assert res["v_after"][2] / vn == pytest.approx(e, abs=3.0 / 400)
+    assert res["v_after"][0] == pytest.approx(mu * (1 + e) * vn, rel=0.01)
+    assert w0 - res["w_after"][1] == pytest.approx(5 * mu * (1 + e) * vn / (2 * r), rel=0.01)
