@@ -3,7 +3,7 @@
     dem-warp geometry SCENE              write the scene's STL files
     dem-warp prepare  SCENE [--set k=v]  build the 0-moment state of the soil depth
     dem-warp run      SCENE [--set k=v] [--device cuda:0] [--resume] [--out FILE]
-    dem-warp sweep    SCENE [--factors amplitude frequency depth] [--distances] [--resume]
+    dem-warp sweep    SCENE [--factors amplitude frequency depth] [--distances] [--resume] [--workers N|gpu]
     dem-warp analyze  RUNS... --out DIR
     dem-warp vtk      RUN.nc --out DIR   particle snapshots for ParaView
 """
@@ -78,6 +78,10 @@ def main(argv=None):
     p.add_argument("--resume", action="store_true", help="skip complete runs and resume stopped ones")
     p.add_argument("--dry-run", action="store_true",
                    help="list the runs with an estimated wall time each and for the design (on --device)")
+    p.add_argument("--workers", default=None,
+                   help="run on a local dask.distributed cluster of N worker processes, or 'gpu': one worker per "
+                        "visible GPU (exit code: the number of failed runs)")
+    p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
     p = sub.add_parser("analyze", help="tables and figures from run files")
     p.add_argument("runs", nargs="+", help="netCDF run files or folders")
     p.add_argument("--out", required=True, help="output folder")
@@ -117,6 +121,12 @@ def _dispatch(a):
     if a.cmd == "sweep":
         from .sweep import run_sweep
         cfg = load_scene(a.scene, a.overrides)
+        if (a.workers or a.scheduler) and not a.dry_run:
+            from .cluster import run_sweep_distributed
+            dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None))  # a name: workers resolve it
+            rep = run_sweep_distributed(cfg, dev, workers=a.workers, scheduler=a.scheduler, factors=a.factors,
+                                        distances=a.distances, resume=True)
+            return min(len(rep.failed), 100)
         dev = a.device if (a.dry_run and a.device) else _device(a.device)  # a dry run may estimate for another machine
         run_sweep(cfg, dev, factors=a.factors, distances=a.distances,
                   resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress)

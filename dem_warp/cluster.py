@@ -1,0 +1,163 @@
+"""Sweeps on dask.distributed: the design's runs as tasks on worker processes, locally or on a cluster.
+
+    from dem_warp.cluster import run_sweep_distributed
+    report = run_sweep_distributed(cfg, "cpu", workers=2)          # a local cluster of 2 worker processes
+    report = run_sweep_distributed(cfg, "cuda", workers="gpu")     # one worker per visible GPU
+    report = run_sweep_distributed(cfg, "cuda:0", scheduler="tcp://host:8786")
+
+The task graph: one ``prepare`` task per 0-moment state (one per soil depth,
+keyed by the state's file), and one ``run`` task per condition that depends
+on its depth's ``prepare`` -- so two workers never prepare the same state.
+Runs resume from their checkpoint when started again: a worker that dies
+mid-run has its task rescheduled by the scheduler, and the next worker
+continues from the run's last checkpoint.  A run that raises is reported
+(its name, the factor values and the exception) and the others complete.
+Complete output files are skipped, so rerunning the same sweep runs only
+what is missing.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+from .errors import ConfigError
+from .progress import format_duration
+
+
+@dataclass
+class SweepReport:
+    """What a distributed sweep did."""
+    written: list = field(default_factory=list)
+    """Output files of the runs completed by this sweep."""
+    skipped: list = field(default_factory=list)
+    """Output files that were complete before it started."""
+    failed: dict = field(default_factory=dict)
+    """Run name -> one line: the factor values and the exception."""
+    dashboard: str = ""
+    """The scheduler's dashboard address ('' without bokeh)."""
+
+
+def gpu_worker_envs(devices):
+    """One worker environment per visible GPU: ``devices`` is the list of CUDA device ordinals the host
+    shows (``CUDA_VISIBLE_DEVICES`` honoured: its entries, in order); each worker sees only its card, as
+    cuda:0.  Returns a list of dicts to set in each worker's environment."""
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES")
+    ids = [s.strip() for s in visible.split(",") if s.strip()] if visible else [str(d) for d in devices]
+    if not ids:
+        raise ConfigError("--workers", "gpu", "at least one visible CUDA device (none found)")
+    return [{"CUDA_VISIBLE_DEVICES": i} for i in ids]
+
+
+def _local_io():
+    """Inside a task: xarray writes netCDF under a lock that, on a dask.distributed worker, is a
+    distributed lock held through the scheduler -- one round trip per variable (measured: 6 s of 8 for a
+    tiny run).  Each run writes its own files, so the in-process lock of the synchronous scheduler is enough."""
+    import dask
+    return dask.config.set(scheduler="synchronous")
+
+
+def _prepare_task(scene_dict, source, overrides, device):
+    """One 0-moment state: prepared unless its file exists; returns the path."""
+    from .factory import prepare, prepared_path
+    from .scene import from_dict
+    cfg = from_dict(scene_dict, source=source).with_overrides(overrides)
+    path = prepared_path(cfg)
+    if not path.exists():
+        with _local_io():
+            prepare(cfg, device, out=path, progress=False, log=lambda m: None)
+    return str(path)
+
+
+def _run_task(scene_dict, source, overrides, device, resume, prepared):
+    """One run after its 0-moment state (``prepared``: the prepare task's result, a dependency)."""
+    from .sweep import _run_task as run_one
+    with _local_io():
+        return run_one(scene_dict, source, overrides, device, resume)
+
+
+def _local_cluster(workers, device):
+    """A LocalCluster of worker processes (one thread each: a run holds a Warp context and its own
+    threads), or, for workers = "gpu", a SpecCluster with one worker per visible GPU."""
+    from distributed import LocalCluster
+    if workers == "gpu":
+        import warp as wp
+        envs = gpu_worker_envs([d.ordinal for d in wp.get_cuda_devices()])
+        from distributed import Nanny, Scheduler, SpecCluster
+        spec = {f"gpu-{k}": {"cls": Nanny, "options": {"nthreads": 1, "env": env}} for k, env in enumerate(envs)}
+        return SpecCluster(workers=spec, scheduler={"cls": Scheduler, "options": {"dashboard_address": ":0"}},
+                           silence_logs=logging.WARNING)
+    n = int(workers)
+    if n < 1:
+        raise ConfigError("--workers", workers, "a positive number of worker processes, or gpu")
+    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                        silence_logs=logging.WARNING)
+
+
+def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
+                          distances=False, resume=True, log=None) -> SweepReport:
+    """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ConfigError("--workers", workers or scheduler, "dask.distributed: pip install 'dem_warp[cluster]'") from None
+    from .factory import prepared_path
+    from .runner import default_output, is_complete, run_name
+    from .sweep import design_runs
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+    if workers == "gpu":
+        device = "cuda:0"  # each worker sees its own card as cuda:0
+    raw = cfg.to_dict()
+    raw.pop("source", None)
+    report = SweepReport()
+    todo = []
+    for ov in design_runs(cfg, factors, distances):
+        c = cfg.with_overrides(ov)
+        out = default_output(c)
+        if out.exists() and is_complete(out):
+            report.skipped.append(str(out))
+        else:
+            todo.append((ov, c, out))
+    cluster = None
+    if scheduler is not None:
+        client = Client(scheduler)
+    else:
+        cluster = _local_cluster(workers if workers is not None else 2, device)
+        client = Client(cluster)
+    try:
+        report.dashboard = client.dashboard_link or ""
+        log(f"sweep: {len(todo)} runs to do ({len(report.skipped)} complete) on {len(client.scheduler_info()['workers'])} "
+            f"workers; dashboard {report.dashboard or '(none)'}")
+        preps, futures = {}, {}
+        for ov, c, out in todo:
+            p = str(prepared_path(c))
+            if p not in preps:  # one task per 0-moment state, whatever the number of its runs
+                preps[p] = client.submit(_prepare_task, raw, cfg.source, ov, device, key=f"prepare-{os.path.basename(p)}",
+                                         pure=False)
+            f = client.submit(_run_task, raw, cfg.source, ov, device, resume, preps[p], key=f"run-{run_name(c)}", pure=False)
+            futures[f] = (run_name(c), c, out)
+        t0 = time.perf_counter()
+        done = 0
+        for f in as_completed(list(futures)):
+            name, c, out = futures[f]
+            try:
+                report.written.append(f.result())
+                done += 1
+                elapsed = time.perf_counter() - t0
+                eta = elapsed / done * (len(futures) - done - len(report.failed))
+                log(f"sweep: {done}/{len(futures)} done, {len(report.failed)} failed -- wrote {out} "
+                    f"({format_duration(elapsed)} elapsed, ~{format_duration(eta)} left)")
+            except Exception as e:  # noqa: BLE001 -- every run's failure is reported, the others go on
+                line = (f"A = {c.board.amplitude * 1000:g} mm, f = {c.board.frequency:g} Hz, H_s = "
+                        f"{c.soil.depth * 1000:g} mm: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+                report.failed[name] = line
+                log(f"sweep: FAILED {name} ({line})")
+        if report.failed:
+            log(f"sweep: {len(report.failed)} of {len(futures)} runs failed: {sorted(report.failed)}")
+        return report
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
