@@ -36,6 +36,8 @@ class SweepReport:
     """Output files that were complete before it started."""
     failed: dict = field(default_factory=dict)
     """Run name -> one line: the factor values and the exception."""
+    resumed: list = field(default_factory=list)
+    """Runs that continued from their checkpoint (stopped before, or on a worker that died)."""
     dashboard: str = ""
     """The scheduler's dashboard address ('' without bokeh)."""
 
@@ -72,10 +74,15 @@ def _prepare_task(scene_dict, source, overrides, device):
 
 
 def _run_task(scene_dict, source, overrides, device, resume, prepared):
-    """One run after its 0-moment state (``prepared``: the prepare task's result, a dependency)."""
+    """One run after its 0-moment state (``prepared``: the prepare task's result, a dependency); returns
+    (output path, whether it continued from a checkpoint: a rescheduled task after a worker died)."""
+    from .runner import default_output
+    from .scene import from_dict
     from .sweep import _run_task as run_one
+    out = default_output(from_dict(scene_dict, source=source).with_overrides(overrides))
+    resumed = resume and out.with_suffix(".ckpt.nc").exists()
     with _local_io():
-        return run_one(scene_dict, source, overrides, device, resume)
+        return run_one(scene_dict, source, overrides, device, resume), resumed
 
 
 def _local_cluster(workers, device):
@@ -143,7 +150,11 @@ def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=
         for f in as_completed(list(futures)):
             name, c, out = futures[f]
             try:
-                report.written.append(f.result())
+                path, resumed = f.result()
+                report.written.append(path)
+                if resumed:
+                    report.resumed.append(name)
+                    log(f"sweep: {name} resumed from its checkpoint")
                 done += 1
                 elapsed = time.perf_counter() - t0
                 eta = elapsed / done * (len(futures) - done - len(report.failed))

@@ -78,3 +78,45 @@ def test_gpu_workers_one_per_visible_card(monkeypatch):
     monkeypatch.delenv("CUDA_VISIBLE_DEVICES")
     with pytest.raises(ConfigError, match="--workers"):
         gpu_worker_envs([])
+
+
+def test_a_worker_killed_mid_run_is_replaced_and_the_run_resumes(tiny_prepared, tmp_path):
+    """SIGKILL to the worker process writing a run (its pid is in the run's lock file) after the run's first
+    checkpoint: the scheduler reschedules the task, the next worker resumes from the checkpoint (the dead
+    worker's lock is stale and taken over), and the file equals an uninterrupted run's bit for bit (CPU)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from dem_warp.cluster import run_sweep_distributed
+    from dem_warp.runner import Run, default_output
+    tmp, cfg, _ = tiny_prepared
+    base = ["design.amplitude=[0.002]", "time.duration=0.3", "time.checkpoint_interval=0.05", "output.snapshot_cycle=-1"]
+    ref = cfg.with_overrides(base + ["sensor.enabled=false", f"output.dir='{tmp_path}/ref'"])
+    ref_out = Run(ref, "cpu", progress=False, log=lambda m: None).execute()
+    c = cfg.with_overrides(base + [f"output.dir='{tmp_path}/runs'"])
+    out = default_output(c.with_overrides(["sensor.enabled=false"]))
+    killed = {}
+
+    def killer():
+        ckpt, lock = out.with_suffix(".ckpt.nc"), out.parent / (out.name + ".lock")
+        t0 = time.time()
+        while time.time() - t0 < 120 and not killed:
+            if ckpt.exists() and lock.exists():
+                try:
+                    pid = int(lock.read_text())
+                except ValueError:
+                    continue
+                os.kill(pid, signal.SIGKILL)
+                killed["pid"] = pid
+            time.sleep(0.005)
+
+    th = threading.Thread(target=killer, daemon=True)
+    th.start()
+    rep = run_sweep_distributed(c, "cpu", workers=2, factors=["amplitude"], log=lambda m: None)
+    th.join(1)
+    assert killed, "the run ended before a checkpoint could be seen"
+    assert not rep.failed and rep.written == [str(out)]
+    assert rep.resumed == [out.stem]  # continued from the checkpoint, not started again
+    _same_files(ref_out, out)
