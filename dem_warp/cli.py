@@ -81,6 +81,9 @@ def main(argv=None):
     p.add_argument("--workers", default=None,
                    help="run on a local dask.distributed cluster of N worker processes, or 'gpu': one worker per "
                         "visible GPU (exit code: the number of failed runs)")
+    p.add_argument("--design", default=None,
+                   help="a design file (TOML: factors with levels, single-factor or full-factorial; docs/scene.md) "
+                        "in place of the scene's single-factor design")
     p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
     p = sub.add_parser("analyze", help="tables and figures from run files")
     p.add_argument("runs", nargs="+", help="netCDF run files or folders")
@@ -121,15 +124,17 @@ def _dispatch(a):
     if a.cmd == "sweep":
         from .sweep import run_sweep
         cfg = load_scene(a.scene, a.overrides)
+        from .sweep import load_design
+        runs = load_design(a.design, cfg) if a.design else None
         if (a.workers or a.scheduler) and not a.dry_run:
             from .cluster import run_sweep_distributed
             dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None))  # a name: workers resolve it
             rep = run_sweep_distributed(cfg, dev, workers=a.workers, scheduler=a.scheduler, factors=a.factors,
-                                        distances=a.distances, resume=True)
+                                        distances=a.distances, resume=True, runs=runs)
             return min(len(rep.failed), 100)
         dev = a.device if (a.dry_run and a.device) else _device(a.device)  # a dry run may estimate for another machine
         run_sweep(cfg, dev, factors=a.factors, distances=a.distances,
-                  resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress)
+                  resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress, runs=runs)
         return 0
     if a.cmd == "analyze":
         from .analysis.report import analyze_runs

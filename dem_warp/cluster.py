@@ -104,7 +104,7 @@ def _local_cluster(workers, device):
 
 
 def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
-                          distances=False, resume=True, log=None) -> SweepReport:
+                          distances=False, resume=True, log=None, runs=None) -> SweepReport:
     """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
     try:
         from distributed import Client, as_completed
@@ -120,7 +120,7 @@ def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=
     raw.pop("source", None)
     report = SweepReport()
     todo = []
-    for ov in design_runs(cfg, factors, distances):
+    for ov in (design_runs(cfg, factors, distances) if runs is None else runs):
         c = cfg.with_overrides(ov)
         out = default_output(c)
         if out.exists() and is_complete(out):

@@ -24,23 +24,87 @@ FACTORS = {"amplitude": "board.amplitude", "frequency": "board.frequency", "dept
 
 def design_runs(cfg: SceneConfig, factors=("amplitude", "frequency", "depth"), distances=False):
     """List of override lists, one per run, without duplicates."""
-    seen, runs = set(), []
     base = {"amplitude": cfg.board.amplitude, "frequency": cfg.board.frequency, "depth": cfg.soil.depth}
+    conds = []
     for f in factors:
         if f not in FACTORS:
             raise ValueError(f"unknown factor {f!r}; known: {sorted(FACTORS)}")
-        for level in getattr(cfg.design, f):
-            cond = dict(base, **{f: level})
-            dists = [d for d in cfg.design.distances if d > cfg.board.amplitude + 2 * cfg.soil.radius] if distances else [None]
-            for d in dists:
-                key = (round(cond["amplitude"], 9), round(cond["frequency"], 9), round(cond["depth"], 9), d)
-                if key in seen:
-                    continue
-                seen.add(key)
-                ov = [f"board.amplitude={cond['amplitude']}", f"board.frequency={cond['frequency']}",
-                      f"soil.depth={cond['depth']}"]
-                ov += [f"sensor.distance={d}", "sensor.enabled=true"] if d is not None else ["sensor.enabled=false"]
-                runs.append(ov)
+        conds += [dict(base, **{f: level}) for level in getattr(cfg.design, f)]
+    dists = [d for d in cfg.design.distances if d > cfg.board.amplitude + 2 * cfg.soil.radius] if distances else [None]
+    return _overrides(conds, dists)
+
+
+def load_design(path, cfg: SceneConfig):
+    """A user's design file -> list of override lists, one per run (as design_runs).
+
+        design = "full-factorial"        # or "single-factor" (each factor over its levels, the others at the
+                                         # scene's values)
+        sensor = "probes"                # or "distances": one physical-sensor run per entry of distances
+        distances = ["100 mm", "250 mm"] # with sensor = "distances"
+        [factors]                        # amplitude, frequency, depth: levels with units or SI numbers
+        amplitude = ["5 mm", "10 mm"]
+        frequency = [7, 11]
+    """
+    import itertools
+    import tomllib
+    from pathlib import Path
+
+    from .errors import ConfigError
+    from .units import parse
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError("--design", str(path), f"a readable TOML design file ({type(e).__name__}: {e})") from None
+    known = {"design", "sensor", "distances", "factors"}
+    for k in raw:
+        if k not in known:
+            raise ConfigError(f"{path.name}: {k}", raw[k], f"unknown key; known: {sorted(known)}")
+    kind = raw.get("design", "single-factor")
+    if kind not in ("single-factor", "full-factorial"):
+        raise ConfigError(f"{path.name}: design", kind, '"single-factor" or "full-factorial"')
+    sensor = raw.get("sensor", "probes")
+    if sensor not in ("probes", "distances"):
+        raise ConfigError(f"{path.name}: sensor", sensor, '"probes" or "distances"')
+    units = {"amplitude": "m", "frequency": "Hz", "depth": "m"}
+    factors = raw.get("factors") or {}
+    if not factors:
+        raise ConfigError(f"{path.name}: factors", None, "at least one factor with its levels")
+    levels = {}
+    for f, vals in factors.items():
+        if f not in FACTORS:
+            raise ConfigError(f"{path.name}: factors.{f}", vals, f"a factor of the run names: {sorted(FACTORS)}")
+        if not isinstance(vals, list) or not vals:
+            raise ConfigError(f"{path.name}: factors.{f}", vals, "a non-empty list of levels")
+        levels[f] = [parse(v, units[f], f"{path.name}: factors.{f}[{i}]") for i, v in enumerate(vals)]
+    dists = [None]
+    if sensor == "distances":
+        dl = raw.get("distances")
+        if not isinstance(dl, list) or not dl:
+            raise ConfigError(f"{path.name}: distances", dl, 'a non-empty list of sensor distances (sensor = "distances")')
+        dists = [parse(v, "m", f"{path.name}: distances[{i}]") for i, v in enumerate(dl)]
+    base = {"amplitude": cfg.board.amplitude, "frequency": cfg.board.frequency, "depth": cfg.soil.depth}
+    if kind == "full-factorial":
+        conds = [dict(base, **dict(zip(levels, combo))) for combo in itertools.product(*levels.values())]
+    else:
+        conds = [dict(base, **{f: v}) for f, vs in levels.items() for v in vs]
+    return _overrides(conds, dists)
+
+
+def _overrides(conds, dists):
+    """Override lists of the conditions (dicts of amplitude, frequency, depth) at each sensor distance
+    (None: probes, no sensor), without duplicates, in order."""
+    seen, runs = set(), []
+    for cond in conds:
+        for d in dists:
+            key = (round(cond["amplitude"], 9), round(cond["frequency"], 9), round(cond["depth"], 9), d)
+            if key in seen:
+                continue
+            seen.add(key)
+            ov = [f"board.amplitude={cond['amplitude']}", f"board.frequency={cond['frequency']}",
+                  f"soil.depth={cond['depth']}"]
+            ov += [f"sensor.distance={d}", "sensor.enabled=true"] if d is not None else ["sensor.enabled=false"]
+            runs.append(ov)
     return runs
 
 
@@ -87,11 +151,12 @@ def _run_task(scene_dict, source, overrides, device, resume):
 
 
 def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "depth"), distances=False, resume=True,
-              dry_run=False, progress=True, log=None, executor=None):
+              dry_run=False, progress=True, log=None, executor=None, runs=None):
     """Run the design; with ``executor`` (a concurrent.futures.Executor) the
-    incomplete runs are submitted as independent tasks and awaited."""
+    incomplete runs are submitted as independent tasks and awaited.  ``runs``: override lists (a user's
+    design, load_design) in place of the scene's single-factor design."""
     log = log or (lambda m: print(m, file=sys.stderr))
-    runs = design_runs(cfg, factors, distances)
+    runs = design_runs(cfg, factors, distances) if runs is None else runs
     outs = []
     if executor is not None and not dry_run:
         raw = cfg.to_dict()

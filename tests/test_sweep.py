@@ -18,3 +18,39 @@ def test_sweep_through_an_executor_is_resumable(tiny_prepared, tmp_path):
     with ThreadPoolExecutor(max_workers=1) as ex:
         run_sweep(c, "cpu", factors=["frequency"], executor=ex, log=lambda m: None)
     assert [o.stat().st_mtime_ns for o in outs] == stamps  # complete runs are skipped
+
+
+def test_a_design_file_full_factorial_and_single_factor(tmp_path):
+    """--design FILE: a full factorial of 2 amplitudes x 2 frequencies is 4 runs, every combination once;
+    the same levels single-factor are 3 (the scene's own condition once); the study's single-factor design
+    written as a file gives design_runs' list; a bad key or level is one error naming the file and key."""
+    import pytest
+
+    from dem_warp.errors import ConfigError
+    from dem_warp.scene import load_scene
+    from dem_warp.sweep import design_runs, load_design
+    from scenes import QUICKSTART
+    cfg = load_scene(QUICKSTART)
+    f = tmp_path / "d.toml"
+    a0, f0 = cfg.board.amplitude, cfg.board.frequency
+    f.write_text(f'design = "full-factorial"\n[factors]\namplitude = ["{a0 * 1000:g} mm", "7 mm"]\n'
+                 f'frequency = [{f0:g}, 17]\n')
+    runs = load_design(f, cfg)
+    conds = {(float(r[0].split("=")[1]), float(r[1].split("=")[1])) for r in runs}
+    assert len(runs) == 4 and conds == {(a0, f0), (a0, 17.0), (0.007, f0), (0.007, 17.0)}
+    assert all(r[-1] == "sensor.enabled=false" for r in runs)
+    f.write_text(f.read_text().replace("full-factorial", "single-factor"))
+    assert len(load_design(f, cfg)) == 3
+    levels = lambda v, u: ", ".join(f'"{x}{u}"' for x in v)  # noqa: E731
+    f.write_text(f'[factors]\namplitude = [{levels(cfg.design.amplitude, " m")}]\n'
+                 f'frequency = [{levels(cfg.design.frequency, " Hz")}]\ndepth = [{levels(cfg.design.depth, " m")}]\n')
+    assert load_design(f, cfg) == design_runs(cfg)
+    f.write_text('sensor = "distances"\ndistances = ["60 mm", "100 mm"]\n[factors]\nfrequency = [13, 17]\n')
+    runs = load_design(f, cfg)
+    assert len(runs) == 4 and {r[3] for r in runs} == {"sensor.distance=0.06", "sensor.distance=0.1"}
+    for text, key in (('[factors]\nwobble = [1]\n', "factors.wobble"), ('desing = "x"\n[factors]\nfrequency = [1]\n', "desing"),
+                      ('[factors]\namplitude = ["5 Hz"]\n', "factors.amplitude[0]")):
+        f.write_text(text)
+        with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")) as e:
+            load_design(f, cfg)
+        assert "d.toml" in str(e.value)
