@@ -201,6 +201,8 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     device = wp.get_device(device)
     t_wall = time.perf_counter()
     worst = check_bond_step(cfg)
+    from .solver import load_kernels
+    load_kernels(device, log)
     if worst is not None and cfg.dt > worst:
         log(f"prepare: note: dt = {cfg.dt:.4g} s exceeds {worst:.4g} s, the bond stability bound for the most bonds a "
             f"packing of equal spheres can give one particle ({worst_bond_count(cfg.soil.bonds.contact_radius_factor)}); "

@@ -296,6 +296,8 @@ class Run:
         cfg = self.cfg
         t_wall0 = time.perf_counter()
         self.t_io = 0.0  # [s] writing checkpoints and output
+        from .solver import load_kernels
+        load_kernels(self.device, self.log)
         rec = None
         if resume and self.ckpt.exists():
             ck = checkpoint.RunCheckpoint.load(self.ckpt)

@@ -465,6 +465,37 @@ class Solver:
         wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt, halt, self._steps_dev], device=d)
 
 
+_LOADED = set()
+
+
+def load_kernels(device, log=print):
+    """Load (and on first use compile) the step's kernel modules for ``device`` before a long job starts,
+    saying so: a fresh kernel cache compiles for ~15 s on a 2-core CPU and about a minute on a fresh GPU
+    machine, which would otherwise look like a hang.  Announced beforehand when the cache holds no build of
+    the kernels at all; afterwards whenever loading took more than 2 s."""
+    import os
+    import time
+    from . import broadphase
+    dev = wp.get_device(device)
+    if dev.alias in _LOADED:
+        return
+    cache = wp.config.kernel_cache_dir or ""
+    try:
+        fresh = not any(n.startswith("wp_dem_warp.kernels") for n in os.listdir(cache))
+    except OSError:
+        fresh = True
+    if fresh:
+        log(f"kernels: compiling for {dev.alias} (first use; ~15 s on a 2-core CPU, about a minute on a fresh GPU "
+            f"machine; cached in {cache or 'the kernel cache'} after)")
+    t = time.perf_counter()
+    for mod in (K, broadphase):
+        wp.load_module(mod, device=dev)
+    took = time.perf_counter() - t
+    if took > 2.0:
+        log(f"kernels: ready on {dev.alias} after {took:.1f} s (compiled; cached for the next runs)")
+    _LOADED.add(dev.alias)
+
+
 def bond_time_step_bound(p: BondParams, mass, radius, z: int) -> float:
     """min over particles of the translational and rotational Gershgorin
     bounds (see Solver.bond_time_step_bound) for z bonds a particle [s]."""

@@ -242,3 +242,24 @@ def test_cli_reports_bad_input_and_lists_the_design(capsys):
     out = [ln for ln in capsys.readouterr().out.strip().splitlines() if " -> " in ln]
     # physical sensor at every design distance beyond the board's travel + a particle diameter
     assert len(out) == 5 * 4  # 30, 60, 100, 140 mm (0 is the board face)
+
+
+def test_kernel_compilation_is_announced_before_it_starts(monkeypatch):
+    """A kernel cache without any build of dem_warp's kernels means a compile of ~15 s: load_kernels says so
+    before loading (here the cache is made to look empty; the modules themselves load from the real cache)."""
+    import os
+
+    from dem_warp import solver
+    monkeypatch.setattr(solver, "_LOADED", set())
+    real = os.listdir
+    monkeypatch.setattr(os, "listdir", lambda p: [] if p == solver.wp.config.kernel_cache_dir else real(p))
+    msgs = []
+    solver.load_kernels("cpu", msgs.append)
+    assert msgs and msgs[0].startswith("kernels: compiling for cpu (first use")
+    msgs.clear()
+    solver.load_kernels("cpu", msgs.append)  # once per device and process
+    assert msgs == []
+    monkeypatch.setattr(solver, "_LOADED", set())
+    monkeypatch.setattr(os, "listdir", real)
+    solver.load_kernels("cpu", msgs.append)  # cached builds: nothing to say
+    assert msgs == []
