@@ -44,14 +44,16 @@ def settled_path(cfg: SceneConfig) -> Path:
     return prepared_path(cfg).with_name(prepared_path(cfg).name.replace(cfg.preparation_key(), f"settled-{cfg.settle_key()}"))
 
 
-def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
+def lattice(cfg: SceneConfig, rng, z_range=None) -> tuple[np.ndarray, np.ndarray]:
+    """Jittered simple-cubic lattice of particle centres [m] (and radii [m]) filling the bin up to
+    overfill x fill height, or the heights ``z_range`` = (lo, hi) [m]; the board's volume left out."""
     r = cfg.soil.radius
     rmax = r * (1 + cfg.soil.radius_spread)
     s = 2.04 * rmax
     L = np.asarray(cfg.bin.size)
-    top = min(cfg.fill_height * cfg.prepare.overfill, L[2] - rmax)
+    lo, top = (rmax * 1.02, min(cfg.fill_height * cfg.prepare.overfill, L[2] - rmax)) if z_range is None else z_range
     axes = [np.arange(rmax * 1.02, L[i] - rmax * 1.02 + 1e-12, s) for i in range(2)]
-    axes.append(np.arange(rmax * 1.02, top + 1e-12, s))
+    axes.append(np.arange(lo, top + 1e-12, s))
     g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     g = g + rng.uniform(-0.01 * rmax, 0.01 * rmax, g.shape)
     half = 0.5 * np.asarray(cfg.board.size)
@@ -62,12 +64,99 @@ def lattice(cfg: SceneConfig, rng) -> tuple[np.ndarray, np.ndarray]:
     return g, radius
 
 
-def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time=0.0, sensor=False, velocity=None):
+def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time=0.0, sensor=False, velocity=None,
+                extra_walls=()):
     b = ModelBuilder(gravity=cfg.gravity, normal_force=cfg.contact.normal_force)
     add_materials(b, cfg)
     b.add_particles(x, radius, cfg.soil.material, velocity=velocity)
     add_walls(b, cfg, moving=moving, start_time=start_time, sensor=sensor)
+    for w in extra_walls:
+        b.add_wall(w)
     return b.finalize(device)
+
+
+def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log):
+    """Lower the horizontal plate wall ``w`` at ``speed`` [m/s] onto the bed until its mean pressure over a
+    block of steps reaches ``pressure`` [Pa], hold it there for ``hold_time`` [s]; returns the pressure
+    reached [Pa] and the plate's height [m].  The plate is moved kinematically between blocks of steps
+    (its mesh is refitted; each block moves it by speed x block x dt, a small fraction of a radius)."""
+    wall = model.walls[w]
+    verts = np.asarray(wall.vertices, np.float64).copy()
+    area = float(np.prod(verts[:, :2].max(0) - verts[:, :2].min(0)))
+    wd = model.wall_data
+    block = 20
+    dz = speed * block * solver.dt
+    p_mean, t_press = 0.0, 0.0
+    t_max = 2.0 * float(verts[0, 2]) / speed  # the plate cannot travel farther than twice its start height
+    while p_mean < pressure and t_press < t_max:
+        verts[:, 2] -= dz
+        model.set_wall_vertices(w, verts)
+        solver.rebuild(state, contacts)
+        wd.impulse.zero_()
+        solver.advance(state, contacts, None, block)
+        t_press += block * solver.dt
+        p_mean = float(wd.impulse.numpy()[w][2]) / (block * solver.dt) / area
+    held = 0.0
+    while held < hold_time:  # at rest under the load
+        wd.impulse.zero_()
+        solver.advance(state, contacts, None, block)
+        held += block * solver.dt
+    p_mean = float(wd.impulse.numpy()[w][2]) / (block * solver.dt) / area
+    return p_mean, float(verts[0, 2])
+
+
+def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log):
+    """The bench's preparation: the bin filled in layers of prepare.compaction_layer, each settled under
+    gravity and then pressed by a plate covering the bin to prepare.compaction_pressure, held for
+    prepare.relax_time and lifted off.  Returns x, radius, v of the bed (not yet struck off) and the
+    rms speed of the last settle."""
+    from . import geometry
+    from .model import Wall
+    pc = cfg.prepare
+    L = np.asarray(cfg.bin.size)
+    rmax = cfg.soil.radius * (1 + cfg.soil.radius_spread)
+    n_layers = int(math.ceil(cfg.fill_height / pc.compaction_layer - 1e-9))
+    x = np.zeros((0, 3))
+    radius = np.zeros(0)
+    v = np.zeros((0, 3))
+    v_rms = float("nan")
+    steps_total = 0
+    for k in range(n_layers):
+        z_top = min((k + 1) * pc.compaction_layer, cfg.fill_height)
+        surface = float(np.max(x[:, 2] + radius)) if len(x) else 0.0
+        lo = surface + 1.02 * rmax
+        # the lattice (packing 0.49) over the layer's height x overfill (a settled bed: ~0.58-0.60)
+        hi = min(lo + (z_top - surface) * pc.overfill, L[2] - 2.5 * rmax)
+        if hi <= lo:
+            log(f"prepare: layer {k + 1}/{n_layers}: the bed already reaches {surface:.4f} m >= {z_top:.4f} m; pressed again")
+        xn, rn = lattice(cfg, rng, (lo, hi)) if hi > lo else (np.zeros((0, 3)), np.zeros(0))
+        x = np.vstack([x, xn])
+        radius = np.concatenate([radius, rn])
+        v = np.vstack([v, rng.normal(0, 0.01, xn.shape)])
+        top = float(np.max(x[:, 2] + radius))
+        pv, pt = geometry.plate([0.5 * L[0], 0.5 * L[1], top + 0.5 * rmax], [0.5 * L[0], 0, 0], [0, 0.5 * L[1], 0])
+        plate = Wall("compaction_plate", pv, pt, cfg.board.material)
+        model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare, extra_walls=[plate])
+        solver = Solver(model, dt=cfg.settle_dt)
+        state = model.state()
+        contacts = solver.contacts(state)
+        steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
+                              progress=progress, desc=f"layer {k + 1}/{n_layers}")
+        p, z_plate = _press(model, solver, state, contacts, model.wall_index("compaction_plate"),
+                            pc.compaction_pressure, pc.compaction_speed, pc.relax_time, log)
+        steps_total += steps
+        x = state.x.numpy().astype(np.float64)
+        v = state.v.numpy().astype(np.float64)
+        log(f"prepare: layer {k + 1}/{n_layers} ({len(x)} particles up to {z_top:.3f} m) pressed to {p / 1e3:.1f} kPa "
+            f"(target {pc.compaction_pressure / 1e3:.1f} kPa), plate at {z_plate:.4f} m")
+    # lifted off: the last layer rests unloaded, as the bench's bed does before the test
+    model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare)
+    solver = Solver(model, dt=cfg.settle_dt)
+    state = model.state()
+    contacts = solver.contacts(state)
+    steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
+                          progress=progress, desc="unloaded")
+    return model, state, v_rms, steps_total + steps
 
 
 def _progress(total, desc, enabled):
@@ -165,16 +254,22 @@ def worst_bond_count(contact_radius_factor: float) -> int:
 def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
     """Fill, settle unbonded, strike off; save the result to ``stage`` before anything can fail on it."""
     rng = np.random.default_rng(cfg.prepare.seed)
-    x, radius = lattice(cfg, rng)
-    log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
-    vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
-    model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
-    solver = Solver(model, dt=cfg.settle_dt)
-    state = model.state()
-    contacts = solver.contacts(state)
-    steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
-                          progress=progress)
-    log(f"prepare: settled for {state.t:.3f} s ({steps} steps), rms speed {v_rms:.2e} m/s")
+    if cfg.prepare.compaction_pressure > 0:
+        log(f"prepare: filling in layers of {cfg.prepare.compaction_layer * 1000:g} mm, each pressed to "
+            f"{cfg.prepare.compaction_pressure / 1e3:g} kPa, on {device}")
+        model, state, v_rms, steps = _fill_in_layers(cfg, device, rng, progress, log)
+        radius = model.radius_np
+    else:
+        x, radius = lattice(cfg, rng)
+        log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
+        vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
+        model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
+        solver = Solver(model, dt=cfg.settle_dt)
+        state = model.state()
+        contacts = solver.contacts(state)
+        steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
+                              progress=progress)
+        log(f"prepare: settled for {state.t:.3f} s ({steps} steps), rms speed {v_rms:.2e} m/s")
     settled = bool(v_rms < cfg.prepare.velocity_threshold)
     if not settled:
         log(f"prepare: warning: the bed did not come to rest within prepare.settle_time = {cfg.prepare.settle_time:g} s: "
@@ -190,7 +285,9 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
     arrays = {"x": xs[keep], "v": state.v.numpy()[keep].astype(np.float64), "radius": radius[keep]}
     checkpoint.write_netcdf_atomic(checkpoint.to_dataset(arrays, {
         "kind": "settled bed (prepare, first stage)", "scene": cfg.name, "settle_key": cfg.settle_key(),
-        "settled": int(settled), "settle_rms_speed": v_rms, "settle_time": state.t, "settle_dt": cfg.settle_dt,
+        "settled": int(settled), "settle_rms_speed": v_rms, "settle_time": steps * cfg.settle_dt,
+        "settle_dt": cfg.settle_dt, "compaction_pressure": cfg.prepare.compaction_pressure,
+        "compaction_layer": cfg.prepare.compaction_layer if cfg.prepare.compaction_pressure else 0.0,
         "device": str(device)}), stage)
     log(f"prepare: saved the settled bed to {stage}")
     return xs[keep], radius[keep], arrays["v"], settled, v_rms

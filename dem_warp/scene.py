@@ -144,6 +144,13 @@ class PrepareConfig:
     """Settling step [s]; 0: dt_factor x time.dt.  Set it, and the settled bed no longer depends on
     time.dt: a run with another dt reuses it (only the relaxation and the bonding are redone)."""
     seed: int = 1
+    compaction_pressure: float = q("Pa", 0.0)
+    """Press each layer with a plate to this pressure (the bench packs its soil in layers pressed by a
+    plate); 0: off (the default), the bed settles under gravity alone [Pa]."""
+    compaction_layer: float = q("m", 0.05)
+    """Layer thickness of the compaction [m] (the bench: 50 mm)."""
+    compaction_speed: float = q("m/s", 0.05)
+    """Speed of the plate towards the layer while pressing [m/s]."""
 
 
 @dataclass(frozen=True)
@@ -241,6 +248,9 @@ class SceneConfig:
         d["interactions"] = [[a, b, dataclasses.asdict(i)] for a, b, i in self.interactions]
         if self.contact == ContactConfig():  # the default law: hashes and run files of such scenes stay as they were
             d.pop("contact")
+        if not self.prepare.compaction_pressure:  # likewise without compaction
+            for k in ("compaction_pressure", "compaction_layer", "compaction_speed"):
+                d["prepare"].pop(k)
         return d
 
     def to_json(self) -> str:
@@ -490,6 +500,10 @@ def validate(c: SceneConfig, *, check_files: bool = True):
                    ("board.material", c.board.material), ("sensor.material", c.sensor.material)):
         if m not in names:
             raise ConfigError(key, m, f"unknown material; known: {sorted(names)}")
+    check_range("prepare.compaction_pressure", c.prepare.compaction_pressure, 0.0)
+    if c.prepare.compaction_pressure:
+        check_range("prepare.compaction_layer", c.prepare.compaction_layer, 2 * c.soil.radius, c.fill_height)
+        check_range("prepare.compaction_speed", c.prepare.compaction_speed, 0.0, lo_open=True)
     if c.contact.normal_force not in ("edem", "clipped"):
         raise ConfigError("contact.normal_force", c.contact.normal_force, '"edem" or "clipped"')
     if c.materials[c.soil.material].rigid:

@@ -166,3 +166,28 @@ def test_bed_statistics_of_regular_lattices(lattice, z_expected, phi_expected, t
     # the band's volume leaves the board out, the lattice fills it: phi = phi_lattice V_band / (V_band - V_board)
     phi = phi_expected * np.prod(hi - lo) / vol
     assert packing_fraction(cfg, x, r) == pytest.approx(phi, rel=a * np.sum(1 / (hi - lo)))
+
+
+def test_prepare_with_compaction_presses_every_layer_to_the_target(tmp_path):
+    """prepare.compaction_pressure: the bin fills in layers of compaction_layer, each pressed by a plate
+    until the plate's mean pressure over a block of steps reaches the target (closed loop: the log names
+    the pressure reached, >= the target and within the last block's rise), then the bed is struck off at
+    the fill height as without compaction; the settled stage records the compaction."""
+    import re
+    cfg = tiny(tmp_path, ["prepare.compaction_pressure='5 kPa'", "prepare.compaction_layer='20 mm'"])
+    msgs = []
+    path = prepare(cfg, "cpu", progress=False, log=msgs.append)
+    layers = [m for m in msgs if re.match(r"prepare: layer \d/\d \(", m)]
+    assert len(layers) == 4  # ceil(0.07 m / 20 mm)
+    counts = [int(re.search(r"\((\d+) particles", m).group(1)) for m in layers]
+    assert counts == sorted(counts) and counts[0] > 0
+    for m in layers:
+        p = float(re.search(r"pressed to ([\d.]+) kPa", m).group(1))
+        assert 5.0 <= p < 8.0, m
+    arrays, attrs = checkpoint.load(path)
+    x, r = arrays["x"].astype(float), arrays["radius"]
+    assert cfg.fill_height - 2 * cfg.soil.radius <= float(np.max(x[:, 2] + r)) <= cfg.fill_height + 1e-6
+    from dem_warp.factory import settled_path
+    _, sattrs = checkpoint.load(settled_path(cfg))
+    assert sattrs["compaction_pressure"] == 5e3 and sattrs["compaction_layer"] == 0.02
+    assert cfg.settle_key() != tiny(tmp_path).settle_key()  # a compacted bed is another bed
