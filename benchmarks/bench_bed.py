@@ -25,7 +25,7 @@ from dem_warp import geometry
 R = 0.004
 
 
-def build(n, device, bonds, graph=None, slot_major=None):
+def build(n, device, bonds, graph=None, slot_major=None, threads=None):
     side = int(round(n ** (1 / 3)))
     nx, ny = side, side
     nz = int(np.ceil(n / (nx * ny)))
@@ -44,7 +44,7 @@ def build(n, device, bonds, graph=None, slot_major=None):
         b.add_wall(dw.Wall(name, v, t, "plastic"))
     model = b.finalize(device)
     state = model.state()
-    solver = dw.Solver(model, dt=3.0e-5, graph=graph)
+    solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads)
     if slot_major is not None:
         solver.slot_major = slot_major  # the study scene's step (below the bond stability bound)
     contacts = solver.contacts(state)
@@ -55,12 +55,12 @@ def build(n, device, bonds, graph=None, slot_major=None):
     return model, state, solver, contacts, bl
 
 
-def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None):
+def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None):
     """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
 
     Each block is one ``Solver.advance`` call: with graphs, one captured graph
     of ``steps`` steps (captured in the warm-up), replayed."""
-    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major)
+    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads)
     solver.advance(state, contacts, bl, warmup)
     solver.advance(state, contacts, bl, steps)  # captures the block's graph
     wp.synchronize_device(device)
@@ -90,6 +90,8 @@ def main(argv=None):
                     help="captured graphs in Solver.advance (auto: the default, on)")
     ap.add_argument("--layout", choices=["auto", "slot", "particle", "both"], default="auto",
                     help="neighbour-slot storage order (auto: the device's default, slot-major on CUDA)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[0],
+                    help="CPU threads of a step (Solver(threads=N), 8 slices, full list; 0: the default serial step)")
     a = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device(a.device)
@@ -97,12 +99,12 @@ def main(argv=None):
     print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}")
     graphs = {"auto": [None], "on": [True], "off": [False], "both": [False, True]}[a.graph]
     layouts = {"auto": [None], "slot": [True], "particle": [False], "both": [False, True]}[a.layout]
-    print(f"{'mode':<10} {'graph':>5} {'slots':>8} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
+    print(f"{'mode':<10} {'threads':>7} {'graph':>5} {'slots':>8} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
     for n in a.n:
         for mode in a.modes:
-            for graph, sm in [(g, l) for g in graphs for l in layouts]:
-                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm)
-                print(f"{mode:<10} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
+            for graph, sm, th in [(g, l, t) for g in graphs for l in layouts for t in a.threads]:
+                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None)
+                print(f"{mode:<10} {th or '-':>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
                       f"{r['steps']:>6} {r['seconds']:>9.3f} {r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
 
 

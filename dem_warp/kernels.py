@@ -336,8 +336,10 @@ def bond_kernel(
     load_out: wp.array(dtype=float),
     probes: Probes,
     n_items: int,
+    offset: int,
     chunk: int,
     halt: wp.array(dtype=int),
+    broken_slot: int,
 ):
     """Update each bond; write its force and end torques (direct = 0: the force
     kernel gathers them), or add them to both particles (direct = 1: the CPU,
@@ -345,7 +347,7 @@ def bond_kernel(
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for b in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+    for b in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
         if bonds.active[b] == 0:
             continue
         i = bonds.i[b]
@@ -363,7 +365,7 @@ def bond_kernel(
         fn, ft, mn, mt = bond_increment(bonds.fn[b], bonds.ft[b], bonds.mn[b], bonds.mt[b], n, v_rel, w_rel, dt, params)
         if bond_broken(fn, ft, mn, mt, params):
             bonds.active[b] = 0
-            wp.atomic_add(bonds.broken_count, 0, 1)
+            wp.atomic_add(bonds.broken_count, broken_slot, 1)
             fn = 0.0
             ft = wp.vec3(0.0)
             mn = 0.0
@@ -416,11 +418,13 @@ def bonded_pair(bonds: BondList, i: int, j: int):
     return found
 
 
-def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim):
-    """bond_kernel over the bond list ``bonds`` (Bonds): forces into state.f/torque/load when ``direct``."""
+def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim, start=0, end=None, broken_slot=0):
+    """bond_kernel over the bonds [start, end) of ``bonds`` (Bonds; default all): forces into
+    state.f/torque/load when ``direct``; a bond that breaks counts into bonds.data.broken_count[broken_slot]."""
     launch(bond_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, radius=model.particles.radius,
            bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, f_out=state.f, t_out=state.torque,
-           load_out=state.load, probes=probes, n_items=bonds.count, chunk=chunk, halt=halt)
+           load_out=state.load, probes=probes, n_items=bonds.count if end is None else end, offset=start,
+           chunk=chunk, halt=halt, broken_slot=broken_slot)
 
 
 @wp.func
@@ -483,6 +487,7 @@ def force_kernel(
     load_out: wp.array(dtype=float),
     half: int,
     n_items: int,
+    offset: int,
     chunk: int,
     halt: wp.array(dtype=int),
 ):
@@ -497,7 +502,7 @@ def force_kernel(
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
         xi = x[i]
         vi = v[i]
         wi = omega[i]
@@ -653,16 +658,18 @@ def kahan_add(s: wp.vec3, c: wp.vec3, inc: wp.vec3):
     return t, c_new
 
 
-def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim):
-    """force_kernel: contact, wall and (use_bonds) gathered bond forces on every particle into state.f/torque/
-    rolling/load."""
+def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
+                  start=0, end=None, walls=None):
+    """force_kernel: contact, wall and (use_bonds) gathered bond forces on the particles [start, end) (default
+    all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data)."""
     launch(force_kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
            particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
-           gravity=wp.vec3(*model.gravity), nbr=contacts.list, walls=model.wall_data, wall_shear=contacts.wall_shear,
+           gravity=wp.vec3(*model.gravity), nbr=contacts.list, walls=model.wall_data if walls is None else walls,
+           wall_shear=contacts.wall_shear,
            wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds, contact_bonded=contact_bonded,
            probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
-           half=half, n_items=model.particle_count, chunk=chunk, halt=halt)
+           half=half, n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
 
 
 @wp.kernel
@@ -682,6 +689,7 @@ def integrate_kernel(
     half_skin_sq: float,
     rebuild: wp.array(dtype=int),
     n_items: int,
+    offset: int,
     chunk: int,
     halt: wp.array(dtype=int),
 ):
@@ -698,7 +706,7 @@ def integrate_kernel(
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
         im = particles.inv_mass[i]
         vi = v[i]
         if im > 0.0:
@@ -736,9 +744,11 @@ def integrate_kernel(
             rebuild[0] = 1
 
 
-def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim):
-    """integrate_kernel: one symplectic Euler step of every particle; flags a rebuild past half the skin."""
+def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim, start=0, end=None):
+    """integrate_kernel: one symplectic Euler step of the particles [start, end) (default all); flags a
+    rebuild past half the skin."""
     launch(integrate_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, x_comp=state.x_comp,
            v_comp=state.v_comp, f=state.f, tq=state.torque, roll=state.rolling, particles=model.particles,
            damping=damping, dt=dt, x_ref=contacts.x_ref, half_skin_sq=(0.5 * contacts.skin) ** 2,
-           rebuild=contacts.rebuild_flag, n_items=model.particle_count, chunk=chunk, halt=halt)
+           rebuild=contacts.rebuild_flag, n_items=model.particle_count if end is None else end, offset=start,
+           chunk=chunk, halt=halt)

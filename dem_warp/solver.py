@@ -25,6 +25,9 @@ from .errors import ConfigError, check_range
 from .laws.bond import BondParams, make_bond_params
 from .model import Model, State
 
+MAX_SLICES = 64
+"""Most particle slices a threaded CPU step may use (Solver.slices)."""
+
 
 def _empty_list(n, capacity, device, slot_major=False):
     nl = K.NeighborList()
@@ -155,7 +158,7 @@ class Bonds:
         start = np.cumsum(start)
         bl.particle_start = wp.array(start, dtype=int, device=d)
         bl.particle_entry = wp.array(code[order] if b else [0], dtype=int, device=d)
-        bl.broken_count = wp.zeros(1, dtype=int, device=d)
+        bl.broken_count = wp.zeros(MAX_SLICES, dtype=int, device=d)  # one counter per slice (threaded CPU steps)
         self.data = bl
         self.pairs = pairs
 
@@ -166,7 +169,7 @@ class Bonds:
 
     def intact(self) -> int:
         """Bonds not broken (reads one counter from the device)."""
-        return self.count - int(self.data.broken_count.numpy()[0]) if self.count else 0
+        return self.count - int(self.data.broken_count.numpy().sum()) if self.count else 0
 
     def broken_positions(self, state: State) -> np.ndarray:
         """Midpoints of the broken bonds at the current positions [m], shape [broken, 3]."""
@@ -208,7 +211,7 @@ class Bonds:
         dd = self.data
         return {"bond_pairs": self.pairs, "bond_fn": dd.fn.numpy()[:b], "bond_ft": dd.ft.numpy()[:b],
                 "bond_mn": dd.mn.numpy()[:b], "bond_mt": dd.mt.numpy()[:b], "bond_active": dd.active.numpy()[:b],
-                "bond_broken_count": dd.broken_count.numpy()}
+                "bond_broken_count": np.array([dd.broken_count.numpy().sum()], np.int32)}
 
     def load_numpy(self, arrays):
         b = self.count
@@ -218,7 +221,9 @@ class Bonds:
         for name, arr in (("fn", dd.fn), ("ft", dd.ft), ("mn", dd.mn), ("mt", dd.mt), ("active", dd.active)):
             src = np.asarray(arrays["bond_" + name])
             arr.assign(wp.array(src, dtype=arr.dtype, device=arr.device))
-        dd.broken_count.assign(wp.array(np.asarray(arrays["bond_broken_count"]).astype(np.int32), dtype=int, device=dd.broken_count.device))
+        counts = np.zeros(MAX_SLICES, np.int32)
+        counts[0] = int(np.asarray(arrays["bond_broken_count"]).sum())  # the total (one counter in older files)
+        dd.broken_count.assign(wp.array(counts, dtype=int, device=dd.broken_count.device))
 
 
 def bond_params(normal_stiffness, shear_stiffness, critical_normal_stress, critical_shear_stress, radius) -> BondParams:
@@ -242,7 +247,7 @@ class Solver:
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
                  skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
-                 graph: bool | None = None):
+                 graph: bool | None = None, threads: int | None = None, slices: int = 8):
         self.model = model
         dt_r = model.rayleigh_time_step()
         if dt is None:
@@ -277,6 +282,93 @@ class Solver:
         self._graphs = {}
         self._steps_dev = wp.zeros(1, dtype=int, device=model.device)
         self._no_halt = wp.zeros(1, dtype=int, device=model.device)
+        self.threads = None
+        """CPU threads of a step (None: Warp's one); see _setup_threads."""
+        if threads is not None:
+            self._setup_threads(threads, slices)
+
+    def _setup_threads(self, threads, slices):
+        """Threaded CPU steps: the particles (and bonds) are cut into ``slices`` fixed contiguous ranges, and
+        each stage of a step (bonds, forces, integration) launches its slices from ``threads`` Python threads
+        (Warp's CPU launch releases the GIL).  Race-free by layout: the full neighbour list (each particle
+        gathers its own forces; self.half = 0) and bond forces gathered, not added to both ends; the walls' and
+        probes' sums, the only shared targets, go to per-slice accumulators summed in slice order after the
+        stage.  The slices, not the threads, fix every rounding: any threads <= slices give bit-identical
+        results (tests/test_threads.py).  Graphs are off: a step is launched from Python."""
+        from concurrent.futures import ThreadPoolExecutor
+        m = self.model
+        if m.device.is_cuda:
+            raise ConfigError("threads", threads, "a CPU option (on CUDA every particle has its own thread)")
+        self.threads = int(check_range("threads", threads, 1))
+        self.slices = int(check_range("slices", slices, self.threads, MAX_SLICES))
+        self.half = 0
+        self.graph = False
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-step")
+        S, d = self.slices, m.device
+        nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
+        self._acc = {"force": wp.zeros((S, nw), dtype=wp.vec3, device=d),
+                     "torque": wp.zeros((S, nw), dtype=wp.vec3, device=d),
+                     "impulse": wp.zeros((S, nw), dtype=wp.vec3, device=d),
+                     "face_impulse": wp.zeros((S, nw), dtype=float, device=d),
+                     "moment_impulse": wp.zeros((S, npr), dtype=wp.mat33, device=d)}
+        self._slice_walls, self._slice_probes = [], []
+        wd, pr = m.wall_data, self.probes
+        for k in range(S):
+            w = K.Walls()
+            for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time",
+                         "offset", "velocity", "sense_normal"):
+                setattr(w, name, getattr(wd, name))
+            for name in ("force", "torque", "impulse", "face_impulse"):
+                setattr(w, name, self._acc[name][k])
+            self._slice_walls.append(w)
+            p = K.Probes()
+            p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
+            p.moment_impulse = self._acc["moment_impulse"][k]
+            self._slice_probes.append(p)
+
+    def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
+        m = self.model
+        d = m.device
+        n = m.particle_count
+        if self.half:
+            raise ConfigError("Solver.half", self.half, "0 with threads (slices write disjoint particles only)")
+        S = self.slices
+        cut = np.linspace(0, n, S + 1).astype(int)
+        if m.wall_data.count:
+            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
+                      inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
+                              contacts.rebuild_flag, 1], device=d)
+        for a in self._acc.values():
+            a.zero_()
+
+        def run(stage):
+            list(self._pool.map(stage, range(S)))
+
+        if b.count:
+            bcut = np.linspace(0, b.count, S + 1).astype(int)
+            run(lambda k: K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=0, chunk=self.chunk, halt=halt,
+                                         dim=self._dim(bcut[k + 1] - bcut[k]), start=int(bcut[k]), end=int(bcut[k + 1]),
+                                         broken_slot=k))
+        run(lambda k: K.launch_forces(state, m, contacts, b, self._slice_probes[k], dt=self.dt, use_bonds=int(b.count > 0),
+                                      contact_bonded=int(self.contact_while_bonded or b.count == 0), half=0,
+                                      chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
+                                      end=int(cut[k + 1]), walls=self._slice_walls[k]))
+        # the walls' and probes' sums, in slice order (CPU arrays: numpy views)
+        wd = m.wall_data
+        if wd.count:
+            acc = {k: v.numpy() for k, v in self._acc.items()}
+            nw = wd.count
+            wd.force.numpy()[:nw] = acc["force"][:, :nw].sum(0)
+            wd.torque.numpy()[:nw] = acc["torque"][:, :nw].sum(0)
+            wd.impulse.numpy()[:nw] += acc["impulse"][:, :nw].sum(0)
+            wd.face_impulse.numpy()[:nw] += acc["face_impulse"][:, :nw].sum(0)
+        if self.probes.count:
+            self.probes.moment_impulse.numpy()[: self.probes.count] += \
+                self._acc["moment_impulse"].numpy()[:, : self.probes.count].sum(0)
+        run(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
+                                         halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
+                                         end=int(cut[k + 1])))
+        wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt, halt, self._steps_dev], device=d)
 
     def _dim(self, n: int) -> int:
         return (n + self.chunk - 1) // self.chunk
@@ -442,6 +534,8 @@ class Solver:
             wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[state.x, self.probes], device=d)
 
     def _launch_step(self, state: State, contacts: Contacts, b: Bonds, halt):
+        if self.threads is not None:
+            return self._launch_step_threaded(state, contacts, b, halt)
         m = self.model
         d = m.device
         n = m.particle_count

@@ -1,0 +1,84 @@
+"""Threaded CPU steps (Solver(threads=N)): bit-identical for any number of threads, race-free by layout."""
+import numpy as np
+import pytest
+
+import dem_warp as dw
+from dem_warp import geometry
+from dem_warp import kernels as K
+
+from helpers import builder
+
+SOFT = (2600.0, 1.0e7, 0.3)
+R = 0.004
+
+
+def scene(threads, half=None, steps=300):
+    """A jittered lattice over an oscillating floor in a box, bonds in the lowest layer, two probes; runs
+    ``steps`` steps (several neighbour-list rebuilds) and returns the state and the readings."""
+    b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
+                gravity=(0.0, 0.0, -9.81))
+    g = np.stack(np.meshgrid(np.arange(6), np.arange(6), np.arange(8), indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(7)
+    spacing = 2.0 * R * 0.9995
+    x = g * spacing + R + rng.uniform(0, 0.05 * R, g.shape)
+    b.add_particles(x, R, "s", velocity=rng.normal(0.0, 0.25, g.shape))
+    side = 6 * spacing + 2 * R
+    for name, (v, t) in geometry.open_box_plates([0, 0, -0.0005], [side, side, 0.2]).items():
+        motion = dw.Motion(kind="sine", amplitude=0.0005, direction=(0, 0, 1), frequency=40.0) if name == "floor" else dw.Motion()
+        b.add_wall(dw.Wall(name, v, t, "w", motion=motion, sense_normal=(0, 0, 1) if name == "floor" else None,
+                           sense_area=side * side if name == "floor" else 0.0))
+    model = b.finalize("cpu")
+    probes = K.make_probes([[side / 2, side / 2, 0.01], [side / 2, side / 2, 0.03]], 0.008, model.particle_count, "cpu")
+    solver = dw.Solver(model, dt=2e-5, probes=probes, threads=threads)
+    if half is not None:
+        solver.half = half
+    state = model.state()
+    c = solver.contacts(state)
+    bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
+    keep = np.isin(bonds.pairs, np.nonzero(g[:, 2] == 0)[0]).all(1)
+    bonds = dw.Bonds(model, bonds.pairs[keep], bonds.params)
+    r0 = c.rebuild_count
+    solver.advance(state, c, bonds, steps)
+    wd = model.wall_data
+    return {"x": state.x.numpy(), "v": state.v.numpy(), "w": state.omega.numpy(), "f": state.f.numpy(),
+            "t": state.time.numpy(), "wall_force": wd.force.numpy(), "wall_impulse": wd.impulse.numpy(),
+            "face_impulse": wd.face_impulse.numpy(), "probe": probes.moment_impulse.numpy(),
+            "bond_fn": bonds.data.fn.numpy(), "intact": bonds.intact(), "rebuilds": c.rebuild_count - r0,
+            "pairs": c.pairs()}
+
+
+def test_any_thread_count_gives_the_same_bits():
+    """threads = 1, 2 and 3 (8 slices each): every array bit for bit -- particles, wall and probe sums,
+    bonds -- over 300 steps with bonds, moving walls, probes and neighbour-list rebuilds.  A race (two
+    threads writing one particle, or one wall's sum) would show as differing last bits."""
+    ref = scene(1)
+    assert ref["rebuilds"] >= 2 and np.abs(ref["probe"]).max() > 0 and np.abs(ref["wall_impulse"]).max() > 0
+    for threads in (2, 3):
+        out = scene(threads)
+        for k in ref:
+            np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
+
+
+def test_threaded_particles_equal_the_serial_full_list_step():
+    """The threaded step is the serial full-list step (half = 0, bonds gathered) cut into slices: the
+    particles' state is bit-identical to it; only the walls' and probes' sums, added in another order,
+    may differ in the last bits: |a - b| <= N eps max|a| (float32, N particles)."""
+    thr = scene(2)
+    ser = scene(None, half=0)
+    for k in ("x", "v", "w", "f", "bond_fn", "pairs"):
+        np.testing.assert_array_equal(thr[k], ser[k], err_msg=k)
+    n = len(thr["x"])
+    for k in ("wall_force", "wall_impulse", "probe"):
+        a, b = np.asarray(thr[k], float), np.asarray(ser[k], float)
+        np.testing.assert_allclose(a, b, rtol=0, atol=n * 1.2e-7 * np.abs(a).max(), err_msg=k)
+
+
+def test_threads_are_a_cpu_option_with_valid_counts():
+    from dem_warp.errors import ConfigError
+    b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
+    b.add_particles([[0.0, 0.0, 0.0]], R, "s")
+    model = b.finalize("cpu")
+    with pytest.raises(ConfigError, match="threads"):
+        dw.Solver(model, dt=1e-6, threads=0)
+    with pytest.raises(ConfigError, match="slices"):
+        dw.Solver(model, dt=1e-6, threads=4, slices=2)
