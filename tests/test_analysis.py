@@ -157,3 +157,26 @@ def test_attenuation_figure_labels_every_line():
     assert len(td) == 1 and td[0].endswith("(extrapolated)")
     assert float(td[0].split()[2]) == pytest.approx(fit.transmission(5e3).value * 1000, abs=0.5)
     figures._plt().close("all")
+
+
+def test_report_writes_gradients_between_neighbouring_levels(tmp_path):
+    """pressure_gradient.csv: with peak(d) = k A exp(-8 d) over amplitudes A = 5, 10, 20 mm (frequency, depth
+    at level 0) the gradient between neighbouring levels is dp/dA = k exp(-8 d) at every distance (Pa/m);
+    a frequency level with one other run gives one gradient per distance."""
+    import pandas as pd
+
+    from dem_warp.analysis.report import analyze_runs
+    k = 4e6  # [Pa/m]
+    files = []
+    for a, f in ((0.005, 11.0), (0.01, 11.0), (0.02, 11.0), (0.01, 13.0)):
+        ds = synthetic_run(amplitude=a, frequency=f, distances=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5),
+                           peak=lambda d, a=a: k * a * np.exp(-8.0 * d))
+        files.append(tmp_path / f"A{a}_f{f}.nc")
+        ds.to_netcdf(files[-1])
+    analyze_runs(files, tmp_path / "report", log=lambda m: None)
+    g = pd.read_csv(tmp_path / "report" / "pressure_gradient.csv")
+    amp = g[g.factor == "amplitude"]
+    assert len(amp) == 2 * 6 and set(amp.units) == {"Pa/m"}
+    np.testing.assert_allclose(amp.gradient, k * np.exp(-8.0 * amp.distance_m), rtol=1e-3)
+    fr = g[g.factor == "frequency"]
+    assert len(fr) == 6 and set(fr.units) == {"Pa/Hz"}

@@ -14,6 +14,34 @@ from .core import (amplitude_spectrum, dominant_frequency, fit_attenuation, open
 from .diffusion import diffusion_angle
 
 
+def _gradients(tab):
+    """Peak-pressure gradients between neighbouring levels of each factor, the other two at their level 0
+    (the most common value among the runs): columns factor, level_low, level_high, distance_m,
+    gradient, units (core.pressure_gradient)."""
+    from .core import pressure_gradient
+    units = {"amplitude": "m", "frequency": "Hz", "soil_depth": "m"}
+    rows = []
+    for f in units:
+        others = [o for o in units if o != f]
+        sel = tab
+        for o in others:
+            sel = sel[np.isclose(sel[o], sel[o].mode().iloc[0])]
+        piv = sel.groupby([f, "distance"])["peak_pressure_Pa"].mean().unstack("distance").sort_index()
+        if len(piv) < 2:
+            continue
+        da = xr.DataArray(piv.values, dims=(f, "distance"), coords={f: piv.index.values, "distance": piv.columns.values})
+        da[f].attrs["units"] = units[f]
+        g = pressure_gradient(da, f)
+        lv = piv.index.values
+        for k in range(len(lv) - 1):
+            for d in piv.columns.values:
+                v = float(g.isel({f: k}).sel(distance=d))
+                if np.isfinite(v):
+                    rows.append(dict(factor=f, level_low=lv[k], level_high=lv[k + 1], distance_m=d, gradient=v,
+                                     units=g.attrs["units"]))
+    return pd.DataFrame(rows, columns=["factor", "level_low", "level_high", "distance_m", "gradient", "units"])
+
+
 def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_distance=0.25, log=print):
     """Peak table, attenuation fits and transmission distances, dominant
     frequencies, diffusion angles and figures for the given run files."""
@@ -46,6 +74,7 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     tab = tab.dropna(subset=["peak_pressure_Pa"])
     tab.to_csv(out / "peak_pressure.csv", index=False)
     log(f"analyze: {len(files)} runs, {len(tab)} peak values -> {out / 'peak_pressure.csv'}")
+    _gradients(tab).to_csv(out / "pressure_gradient.csv", index=False)
     # attenuation per run (probe runs carry all distances); physical-sensor sweeps: group by condition
     fits = []
     groups = tab.groupby(["amplitude", "frequency", "soil_depth"])
