@@ -263,3 +263,21 @@ def test_kernel_compilation_is_announced_before_it_starts(monkeypatch):
     monkeypatch.setattr(os, "listdir", real)
     solver.load_kernels("cpu", msgs.append)  # cached builds: nothing to say
     assert msgs == []
+
+
+def test_analyze_rebuilds_the_published_peak_table_from_the_kept_runs(tmp_path):
+    """`dem-warp analyze data/study` (the full-scale runs kept with the code, written on the GPU machine)
+    ends normally -- it used to die in libnetcdf/HDF5 reopening a file after the multi-file read -- and
+    its peak table is docs/results/peak_pressure.csv, the one the results page quotes."""
+    import subprocess
+    import sys
+
+    import pandas as pd
+    from scenes import ROOT
+    r = subprocess.run([sys.executable, "-m", "dem_warp.cli", "analyze", str(ROOT / "data" / "study"), "--out",
+                        str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    key = ["run", "distance"]
+    new = pd.read_csv(tmp_path / "peak_pressure.csv").sort_values(key).reset_index(drop=True)
+    old = pd.read_csv(ROOT / "docs" / "results" / "peak_pressure.csv").sort_values(key).reset_index(drop=True)
+    pd.testing.assert_frame_equal(new, old)

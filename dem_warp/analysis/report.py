@@ -67,6 +67,14 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
         raise ConfigError("RUNS", f"{len(files)} file(s)", "none is a complete run file; finish a run with "
                           "`dem-warp run ... --resume` first")
     files = kept
+    # which snapshots each run holds, read before the lazy multi-file dataset is opened: reopening a file
+    # after it has been read through open_mfdataset crashed libnetcdf/HDF5 on some files (a segfault here)
+    snapshots = {}
+    for f in files:
+        with xr.open_dataset(f) as ds:
+            if "particle_position" in ds:
+                done = np.isfinite(ds.particle_position.isel(particle=0, axis=0).values)
+                snapshots[f] = [i for i in range(ds.sizes["snapshot"]) if done[i]]
     runs = open_runs(files)
     peaks = peak_pressure(runs.pressure, runs.frequency, cycles=cycles).compute()
     peaks = peaks.assign_coords(amplitude=runs.amplitude, frequency=runs.frequency, soil_depth=runs.soil_depth)
@@ -131,13 +139,10 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
         plt.close(fig)
     angles = []
     for f in files:
-        with xr.open_dataset(f) as ds:
-            if "particle_position" not in ds:
-                continue
-            n_snap = ds.sizes["snapshot"]
-            done = np.isfinite(ds.particle_position.isel(particle=0, axis=0).values)
+        if f not in snapshots:
+            continue
         # peak loading: the snapshot with the largest board displacement toward the soil
-        cand = [i for i in range(n_snap) if done[i]]
+        cand = snapshots[f]
         if not cand:
             continue
         snaps = [open_snapshot(f, i) for i in cand]
