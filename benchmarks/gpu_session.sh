@@ -12,7 +12,7 @@
 # design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
-# Next session, in this order: check2 (graph tests on CUDA), profile, design (DESIGN_T=520), design again
+# Next session, in this order (docs/gpu.md): check2, design (carry runs/study = data/study), design again, sens, profile
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
