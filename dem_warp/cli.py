@@ -85,6 +85,8 @@ def main(argv=None):
                    help="a design file (TOML: factors with levels, single-factor or full-factorial; docs/scene.md) "
                         "in place of the scene's single-factor design")
     p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
+    p.add_argument("--report", default=None, help="after the sweep, write the tables and figures of its runs here "
+                                                  "(dem-warp analyze on the design's complete runs)")
     p = sub.add_parser("analyze", help="tables and figures from run files")
     p.add_argument("runs", nargs="+", help="netCDF run files or folders")
     p.add_argument("--out", required=True, help="output folder")
@@ -101,6 +103,13 @@ def main(argv=None):
         return 2
     except KeyboardInterrupt:
         return 130
+
+
+def _sweep_report(outs, folder):
+    """analyze the sweep's complete run files into ``folder`` (incomplete ones are named and skipped)."""
+    from .analysis.report import analyze_runs
+    files = [Path(o) for o in outs if Path(o).exists()]
+    analyze_runs(files, folder)
 
 
 def _dispatch(a):
@@ -131,10 +140,14 @@ def _dispatch(a):
             dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None))  # a name: workers resolve it
             rep = run_sweep_distributed(cfg, dev, workers=a.workers, scheduler=a.scheduler, factors=a.factors,
                                         distances=a.distances, resume=True, runs=runs)
+            if a.report:
+                _sweep_report(rep.written + rep.skipped, a.report)
             return min(len(rep.failed), 100)
         dev = a.device if (a.dry_run and a.device) else _device(a.device)  # a dry run may estimate for another machine
-        run_sweep(cfg, dev, factors=a.factors, distances=a.distances,
-                  resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress, runs=runs)
+        outs = run_sweep(cfg, dev, factors=a.factors, distances=a.distances,
+                         resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress, runs=runs)
+        if a.report and not a.dry_run:
+            _sweep_report(outs, a.report)
         return 0
     if a.cmd == "analyze":
         from .analysis.report import analyze_runs

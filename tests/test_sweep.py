@@ -54,3 +54,22 @@ def test_a_design_file_full_factorial_and_single_factor(tmp_path):
         with pytest.raises(ConfigError, match=key.replace("[", r"\[").replace("]", r"\]")) as e:
             load_design(f, cfg)
         assert "d.toml" in str(e.value)
+
+
+def test_sweep_report_analyzes_the_design_at_the_end(tiny_prepared, tmp_path):
+    """`dem-warp sweep ... --report DIR` runs the design, then writes the analysis of its runs (the peak
+    table holds every run of the design, once)."""
+    import pandas as pd
+
+    from dem_warp.cli import main
+    from scenes import QUICKSTART, TINY
+    tmp, cfg, _ = tiny_prepared
+    sets = TINY + [f"output.dir='{tmp_path}/runs'", f"output.prepared_dir='{tmp}/prepared'",
+                   "design.frequency=[30.0, 40.0]", "time.duration=0.25", "output.snapshot_cycle=-1"]
+    argv = ["sweep", str(QUICKSTART), "--device", "cpu", "--no-progress", "--factors", "frequency",
+            "--report", str(tmp_path / "report")]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 0
+    tab = pd.read_csv(tmp_path / "report" / "peak_pressure.csv")
+    assert sorted(tab.frequency.unique()) == [30.0, 40.0] and tab.run.nunique() == 2

@@ -98,9 +98,15 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
                        **{f"{'ab'[k % 2]}{k // 2 + 1}": v for k, v in enumerate(fit.coefficients)})
             figures.plot_attenuation(g.distance.values, g.peak_pressure_Pa.values, fit, cutoff, ax=ax, transmission=td,
                                      label=f"A={a * 1000:g} mm f={f:g} Hz H={h * 1000:g} mm")
+        else:  # the points alone: fewer distances than the fit has unknowns
+            row.update(note=f"{len(g)} distances: too few for a {terms}-term fit ({2 * terms + 1} needed)")
+            ax.plot(g.distance.values * 1000, g.peak_pressure_Pa.values / 1e3, "o",
+                    label=f"A={a * 1000:g} mm f={f:g} Hz H={h * 1000:g} mm (no fit: {len(g)} distances)")
         fits.append(row)
     fits = pd.DataFrame(fits)
     fits.to_csv(out / "attenuation.csv", index=False)
+    ax.set_xlabel("vibration distance L [mm]")
+    ax.set_ylabel("peak pressure [kPa]")
     ax.set_yscale("log")  # the near field spans decades above the far field and the cut-off
     ax.set_title("peak pressure against vibration distance: sum-of-exponentials fits", fontsize=9)
     ax.legend(fontsize=5.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
