@@ -180,3 +180,18 @@ def test_report_writes_gradients_between_neighbouring_levels(tmp_path):
     np.testing.assert_allclose(amp.gradient, k * np.exp(-8.0 * amp.distance_m), rtol=1e-3)
     fr = g[g.factor == "frequency"]
     assert len(fr) == 6 and set(fr.units) == {"Pa/Hz"}
+
+
+def test_open_runs_indexed_by_the_factors(tmp_path):
+    """open_runs(..., by_factors=True): the runs of a design selected by factor level, lazily."""
+    files = []
+    for a, f in ((0.005, 11.0), (0.01, 11.0), (0.01, 13.0)):
+        files.append(tmp_path / f"A{a}_f{f}.nc")
+        synthetic_run(amplitude=a, frequency=f, peak=lambda d, a=a: 1e6 * a * np.exp(-8 * d)).to_netcdf(files[-1])
+    ds = open_runs(files, by_factors=True)
+    assert ds.pressure.chunks is not None  # still lazy
+    sel = ds.sel(frequency=11.0)
+    assert sel.sizes["run"] == 2 and sorted(sel.amplitude.values) == [0.005, 0.01]
+    one = ds.sel(amplitude=0.01, frequency=13.0)
+    assert str(one.run_name.values.ravel()[0]) == "A0.01_f13.0"
+    assert float(one.pressure.max()) == pytest.approx(1e6 * 0.01, rel=1e-6)

@@ -28,12 +28,15 @@ def _drop_particles(ds):
     return ds
 
 
-def open_runs(paths, chunks=None) -> xr.Dataset:
+def open_runs(paths, chunks=None, *, by_factors=False) -> xr.Dataset:
     """Open run files lazily (dask) and stack them along a new ``run`` dimension.
 
     Particle snapshots are left out (``open_snapshot`` reads one); the scalar
     coordinates amplitude, frequency and soil_depth become coordinates along
     ``run``; channels are joined on ``distance`` (NaN where a run lacks one).
+    ``by_factors``: ``run`` indexed by (amplitude, frequency, soil_depth), so
+    that ``ds.sel(frequency=11.0)`` picks the runs of a level (the run names
+    stay as the coordinate ``run_name``).
     """
     paths = [str(p) for p in paths]
     if not paths:
@@ -42,7 +45,10 @@ def open_runs(paths, chunks=None) -> xr.Dataset:
                            chunks=chunks if chunks is not None else {}, join="outer", coords="different",
                            data_vars="all", compat="no_conflicts", combine_attrs="drop_conflicts")
     from pathlib import Path
-    return ds.assign_coords(run=("run", [Path(p).stem for p in paths]))
+    ds = ds.assign_coords(run=("run", [Path(p).stem for p in paths]))
+    if by_factors:
+        ds = ds.rename_vars(run="run_name").set_index(run=["amplitude", "frequency", "soil_depth"])
+    return ds
 
 
 def open_snapshot(path, snapshot=0) -> xr.Dataset:
