@@ -45,11 +45,11 @@ import numpy as np
 import warp as wp
 import xarray as xr
 
-from . import __version__, checkpoint, output
+from . import __version__, checkpoint, insertion, output
 from .errors import OutputError
 from .factory import build_model, prepare, prepared_path
 from .scene import SceneConfig, load_scene
-from .scenebuild import cylinder_distance_x, scene_bond_params
+from .scenebuild import scene_bond_params
 from .sampling import Sampler
 from .solver import Solver
 
@@ -226,14 +226,7 @@ class Run:
             self.log(f"run: the sensor at L_V = {cfg.sensor.distance * 1000:g} mm settled with the bed; zeroing it over "
                      f"{cfg.time.sensor_relax_time * 1000:g} ms at rest")
         elif cfg.sensor.enabled:
-            c = cfg.sensor_center()
-            dist = cylinder_distance_x(np.asarray(arrays["x"], np.float64), c, 0.5 * cfg.sensor.diameter,
-                                       cfg.sensor.thickness)
-            keep = dist > 0.0
-            self.removed = int((~keep).sum())
-            arrays = checkpoint.subset(arrays, keep)
-            for k in [k for k in arrays if k.startswith("bond_")]:
-                arrays.pop(k)  # released while the soil closes in; formed again after the relaxation
+            arrays, self.removed = insertion.cut_cavity(cfg, arrays)
             self.log(f"run: inserted the sensor at L_V = {cfg.sensor.distance * 1000:g} mm, removing {self.removed} "
                      f"particles; relaxing {self.cfg.time.sensor_relax_time * 1000:g} ms unbonded, then bonding")
         else:
@@ -243,32 +236,6 @@ class Run:
         arrays["time"] = np.zeros(1)
         arrays["step_count"] = np.zeros(1, np.int64)
         return arrays
-
-    def _grow_sensor(self, frac, k):
-        """Scale the sensor mesh about its centre: 30 % at frac 0, full size at 1 (insertion = "run" only)."""
-        w = self.w_sensor
-        if w < 0 or self.cfg.sensor_in_prepare:
-            return
-        s0 = 0.3
-        scale = s0 + (1.0 - s0) * min(frac, 1.0)
-        wall = self.model.walls[w]
-        c = np.asarray(self.cfg.sensor_center())
-        self.model.set_wall_vertices(w, c + scale * (np.asarray(wall.vertices) - c))
-        if k % 10 == 0 or frac >= 1.0:
-            self.solver.rebuild(self.state, self.contacts)  # refresh the wall-candidate masks
-
-    def _form_bonds(self):
-        """Bond formation after the sensor relaxation; clears all motion (the 0-moment)."""
-        b = self.cfg.soil.bonds
-        if self.bonds is None and self.bond_params is not None:
-            from .solver import Bonds
-            self.solver.rebuild(self.state, self.contacts)
-            self.bonds = Bonds.form(self.model, self.state, self.contacts, self.bond_params,
-                                    contact_radius=b.contact_radius_factor * self.model.radius_np,
-                                    materials=[self.model.material_table.id(self.cfg.soil.material)])
-            self.solver.check_bonds(self.bonds)
-        self.state.clear_motion()
-        return self.bonds
 
     # ------------------------------------------------------------------ main loop
     def execute(self, resume=False, force=False) -> Path:
@@ -369,7 +336,7 @@ class Run:
                         solver.step(state, contacts, bonds)
                         k = state.step_count
                         acc_t += dt
-                        self._grow_sensor(k / grow_steps, k)
+                        insertion.grow(cfg, self.model, solver, state, contacts, self.w_sensor, k / grow_steps, k)
                     else:
                         n_block = (half_relax_step if k < half_relax_step else relax_steps) - k
                         solver.advance(state, contacts, bonds, n_block)  # captured graphs, as the vibration
@@ -389,7 +356,8 @@ class Run:
                                              "around a rigid inclusion may never do so (docs/stiffness.md, 'The sensor')")
                         self.sampler.zero()
                         acc_t = 0.0
-                        bonds = self._form_bonds()
+                        bonds = self.bonds = insertion.form_bonds(cfg, self.model, solver, state, contacts, self.bonds,
+                                                                 self.bond_params)
                     continue
                 # vibration: the steps up to the next sample or snapshot as one block
                 # (one captured graph, Solver.advance)
