@@ -10,6 +10,7 @@
 #        carried CPU 0-moment state (carry "prepared"), < 8 min
 # check2: CUDA tests of graphs and broadphase (cold compile included), quickstart without sensor on cuda:0
 # design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
+# stab: the full-scale bed's stability against its bond bound (scripts/stability_scan.py)
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # Next session, in this order (docs/gpu.md): check2, design (carry runs/study = data/study), design again, sens, profile
@@ -86,6 +87,9 @@ case "${1:-all}" in
            $R --set prepare.seed=2 --out runs/sens/level0_seed2.nc --resume
            $R --set prepare.seed=3 --out runs/sens/level0_seed3.nc --resume" ) 2>&1 | filt | tee "$OUT/sens.log" | tail -40
        python3 benchmarks/pack_runs.py runs/sens/*.nc --out "$OUT" --tar sens_slim.tar 2>&1 | tail -1 ;;
+  stab)  # where the full-scale bonded bed becomes unstable, against its bond bound (docs/scene.md)
+       timeout "${STAB_T:-400}" python3 scripts/stability_scan.py scenes/study.toml --device cuda:0 \
+         --factors 0.8 0.88 1.0 1.05 1.1 1.25 --steps 4000 2>&1 | filt | tee "$OUT/stab.txt" | tail -12 ;;
   profile)  # per-kernel times beside the byte model (benchmarks/NOTES.md)
        ( cd benchmarks && timeout 120 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100;
          timeout 60 python3 profile_step.py --device cuda:0 --n 1000000 --steps 100 ) 2>&1 | filt | tee "$OUT/profile.txt" ;;

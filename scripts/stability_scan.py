@@ -1,0 +1,83 @@
+"""Where a bonded 0-moment state really becomes unstable, against the bond stability bound.
+
+    python scripts/stability_scan.py [SCENE] [--factors 0.9 1.0 1.1 1.25 1.5] [--steps 4000] [--device cpu]
+
+The scene's 0-moment state (prepared if missing) at rest, board still, stepped ``steps`` times at
+dt = factor x the bound of its bonds (Solver.bond_time_step_bound: the most bonded particle); the kinetic
+energy is sampled every 100 steps.  A stable step lets the bed's small residual motion decay or stay put;
+an unstable one grows it exponentially.  Prints a table (dt, dt / bound, largest and last kinetic energy,
+last over first sample, verdict: blows up (E_k above the energy of lifting every particle by one radius),
+rings (last > 1e-2 x first), decays).  docs/scene.md, 'The time step', records the result.
+"""
+import argparse
+import math
+
+import numpy as np
+
+from dem_warp import checkpoint
+from dem_warp.factory import build_model, prepare, prepared_path
+from dem_warp.scene import load_scene
+from dem_warp.scenebuild import scene_bond_params
+from dem_warp.solver import Solver
+
+
+def scan(cfg, device, factors, steps, every=100):
+    path = prepared_path(cfg)
+    if not path.exists():
+        prepare(cfg, device, progress=False, log=print)
+    arrays, attrs = checkpoint.load(path)
+    x, r = np.asarray(arrays["x"], np.float64), np.asarray(arrays["radius"], np.float64)
+    rows = []
+    bound = float(attrs["bond_dt_bound"])
+    for fac in factors:
+        dt = fac * bound
+        model = build_model(cfg, x, r, device)
+        if dt > model.rayleigh_time_step():
+            rows.append((dt, fac, math.nan, math.nan, math.nan, "above the Rayleigh step: not run"))
+            continue
+        solver = Solver(model, dt=dt)
+        solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
+        state = checkpoint.restore_state(model, arrays)
+        contacts = checkpoint.restore_contacts(solver, arrays)
+        bonds = checkpoint.restore_bonds(model, arrays, scene_bond_params(cfg))
+        solver.rebuild(state, contacts)
+        m = model.mass_np
+        ke = []
+        for _ in range(steps // every):
+            solver.advance(state, contacts, bonds, every)
+            v = state.v.numpy().astype(np.float64)
+            ke.append(0.5 * float(np.sum(m[:, None] * v ** 2)))
+        ke = np.asarray(ke)
+        finite = bool(np.all(np.isfinite(ke)))
+        peak = float(np.nanmax(ke)) if finite else math.inf
+        ratio = ke[-1] / max(ke[0], 1e-300)  # last / first sample
+        e_ref = float(np.sum(m) * 9.81 * np.mean(r))  # every particle lifted by one radius [J]
+        if not finite or peak > e_ref:
+            verdict = "unstable: blows up"
+        elif ratio > 1e-2:
+            verdict = "rings: no decay"
+        else:
+            verdict = "stable: decays"
+        rows.append((dt, fac, peak, float(ke[-1]), ratio, verdict))
+    return bound, rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scene", nargs="?", default="scenes/quickstart.toml")
+    ap.add_argument("--factors", type=float, nargs="+", default=[0.9, 1.0, 1.1, 1.25, 1.5])
+    ap.add_argument("--steps", type=int, default=4000)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    a = ap.parse_args()
+    cfg = load_scene(a.scene, a.overrides)
+    bound, rows = scan(cfg, a.device, a.factors, a.steps)
+    print(f"# {a.scene}: bond stability bound {bound:.4g} s; {a.steps} steps at rest on {a.device}")
+    print("| dt [s] | dt / bound | max E_k [J] | last E_k [J] | last / first E_k | verdict |")
+    print("|---|---|---|---|---|---|")
+    for dt, fac, mx, last, g, v in rows:
+        print(f"| {dt:.4g} | {fac:.2f} | {mx:.3g} | {last:.3g} | {g:.3g} | {v} |")
+
+
+if __name__ == "__main__":
+    main()
