@@ -57,6 +57,8 @@ def _device(name):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="dem-warp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--debug", action="store_true",
+                    help="show the traceback of an input or output error (default: one line naming the key or file)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("geometry", help="write the scene's STL files")
     p.add_argument("scene", help="scene TOML file")
@@ -99,6 +101,8 @@ def main(argv=None):
     try:
         return _dispatch(a)
     except (ConfigError, OutputError) as e:
+        if a.debug:
+            raise
         print(f"dem-warp: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -109,6 +109,8 @@ def test_unknown_device_is_one_line_naming_the_devices():
     last = err.strip().splitlines()[-1]
     assert "--device" in last and "cuda:7" in last and "devices here: cpu" in last
     assert "Traceback" not in err
+    rc, _, err = cli("--debug", "run", str(QUICKSTART), "--device", "cuda:7", "--no-progress")
+    assert rc != 0 and "Traceback" in err and "ConfigError" in err  # --debug: the traceback too
 
 
 def test_analyze_skips_an_incomplete_run_and_names_it(tmp_path):
