@@ -103,6 +103,14 @@ def _local_cluster(workers, device):
                         silence_logs=logging.WARNING)
 
 
+def _running(client) -> int:
+    """Tasks the workers are processing now (prepares and runs)."""
+    try:
+        return sum(len(v) for v in client.processing().values())
+    except Exception:  # noqa: BLE001 -- a display only
+        return 0
+
+
 def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
                           distances=False, resume=True, log=None, runs=None) -> SweepReport:
     """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
@@ -158,8 +166,8 @@ def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=
                 done += 1
                 elapsed = time.perf_counter() - t0
                 eta = elapsed / done * (len(futures) - done - len(report.failed))
-                log(f"sweep: {done}/{len(futures)} done, {len(report.failed)} failed -- wrote {out} "
-                    f"({format_duration(elapsed)} elapsed, ~{format_duration(eta)} left)")
+                log(f"sweep: {done}/{len(futures)} done, {_running(client)} running, {len(report.failed)} failed -- "
+                    f"wrote {out} ({format_duration(elapsed)} elapsed, ~{format_duration(eta)} left)")
             except Exception as e:  # noqa: BLE001 -- every run's failure is reported, the others go on
                 line = (f"A = {c.board.amplitude * 1000:g} mm, f = {c.board.frequency:g} Hz, H_s = "
                         f"{c.soil.depth * 1000:g} mm: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")

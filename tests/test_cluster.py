@@ -39,6 +39,8 @@ def test_two_workers_run_a_design_bit_identical_to_a_sequential_sweep(tiny_prepa
     rep = run_sweep_distributed(par, "cpu", workers=2, factors=factors, log=msgs.append)
     assert not rep.failed and len(rep.written) == 4 and not rep.skipped
     assert any("2 workers" in m for m in msgs)
+    done = [m for m in msgs if " done, " in m]
+    assert len(done) == 4 and "4/4 done" in done[-1] and " running, 0 failed" in done[-1]
     for o in outs:
         _same_files(o, tmp_path / "par" / o.name)
     again = run_sweep_distributed(par, "cpu", workers=1, factors=factors, log=lambda m: None)
