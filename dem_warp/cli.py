@@ -22,6 +22,9 @@ def _scene_args(p):
                    help="override a scene value, e.g. --set board.frequency=13 --set soil.depth='250 mm'")
     p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--threads", type=int, default=None,
+                   help="CPU threads of each step (full neighbour list, bit-identical for any count up to 8; on 2 "
+                        "cores slower than the default serial step: BENCHMARKS.md)")
 
 
 def _init_warp(quiet_cuda: bool):
@@ -127,12 +130,13 @@ def _dispatch(a):
     if a.cmd == "prepare":
         from .factory import prepare
         cfg = load_scene(a.scene, a.overrides)
-        prepare(cfg, _device(a.device), out=a.out, progress=not a.no_progress)
+        prepare(cfg, _device(a.device), out=a.out, progress=not a.no_progress, threads=a.threads)
         return 0
     if a.cmd == "run":
         from .runner import Run
         cfg = load_scene(a.scene, a.overrides)
-        Run(cfg, _device(a.device), out=a.out, progress=not a.no_progress).execute(resume=a.resume, force=a.force)
+        Run(cfg, _device(a.device), out=a.out, progress=not a.no_progress, threads=a.threads).execute(
+            resume=a.resume, force=a.force)
         return 0
     if a.cmd == "sweep":
         from .sweep import run_sweep
@@ -143,13 +147,14 @@ def _dispatch(a):
             from .cluster import run_sweep_distributed
             dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None))  # a name: workers resolve it
             rep = run_sweep_distributed(cfg, dev, workers=a.workers, scheduler=a.scheduler, factors=a.factors,
-                                        distances=a.distances, resume=True, runs=runs)
+                                        distances=a.distances, resume=True, runs=runs, threads=a.threads)
             if a.report:
                 _sweep_report(rep.written + rep.skipped, a.report)
             return min(len(rep.failed), 100)
         dev = a.device if (a.dry_run and a.device) else _device(a.device)  # a dry run may estimate for another machine
         outs = run_sweep(cfg, dev, factors=a.factors, distances=a.distances,
-                         resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress, runs=runs)
+                         resume=a.resume, dry_run=a.dry_run, progress=not a.no_progress, runs=runs,
+                         threads=a.threads)
         if a.report and not a.dry_run:
             _sweep_report(outs, a.report)
         return 0

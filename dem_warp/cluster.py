@@ -61,7 +61,7 @@ def _local_io():
     return dask.config.set(scheduler="synchronous")
 
 
-def _prepare_task(scene_dict, source, overrides, device):
+def _prepare_task(scene_dict, source, overrides, device, threads=None):
     """One 0-moment state: prepared unless its file exists; returns the path."""
     from .factory import prepare, prepared_path
     from .scene import from_dict
@@ -69,11 +69,11 @@ def _prepare_task(scene_dict, source, overrides, device):
     path = prepared_path(cfg)
     if not path.exists():
         with _local_io():
-            prepare(cfg, device, out=path, progress=False, log=lambda m: None)
+            prepare(cfg, device, out=path, progress=False, log=lambda m: None, threads=threads)
     return str(path)
 
 
-def _run_task(scene_dict, source, overrides, device, resume, prepared):
+def _run_task(scene_dict, source, overrides, device, resume, prepared, threads=None):
     """One run after its 0-moment state (``prepared``: the prepare task's result, a dependency); returns
     (output path, whether it continued from a checkpoint: a rescheduled task after a worker died)."""
     from .runner import default_output
@@ -82,7 +82,7 @@ def _run_task(scene_dict, source, overrides, device, resume, prepared):
     out = default_output(from_dict(scene_dict, source=source).with_overrides(overrides))
     resumed = resume and out.with_suffix(".ckpt.nc").exists()
     with _local_io():
-        return run_one(scene_dict, source, overrides, device, resume), resumed
+        return run_one(scene_dict, source, overrides, device, resume, threads), resumed
 
 
 def _local_cluster(workers, device):
@@ -112,7 +112,7 @@ def _running(client) -> int:
 
 
 def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
-                          distances=False, resume=True, log=None, runs=None) -> SweepReport:
+                          distances=False, resume=True, log=None, runs=None, threads=None) -> SweepReport:
     """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
     try:
         from distributed import Client, as_completed
@@ -149,9 +149,10 @@ def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=
         for ov, c, out in todo:
             p = str(prepared_path(c))
             if p not in preps:  # one task per 0-moment state, whatever the number of its runs
-                preps[p] = client.submit(_prepare_task, raw, cfg.source, ov, device, key=f"prepare-{os.path.basename(p)}",
-                                         pure=False)
-            f = client.submit(_run_task, raw, cfg.source, ov, device, resume, preps[p], key=f"run-{run_name(c)}", pure=False)
+                preps[p] = client.submit(_prepare_task, raw, cfg.source, ov, device, threads,
+                                         key=f"prepare-{os.path.basename(p)}", pure=False)
+            f = client.submit(_run_task, raw, cfg.source, ov, device, resume, preps[p], threads, key=f"run-{run_name(c)}",
+                              pure=False)
             futures[f] = (run_name(c), c, out)
         t0 = time.perf_counter()
         done = 0

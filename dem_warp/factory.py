@@ -105,7 +105,7 @@ def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log):
     return p_mean, float(verts[0, 2])
 
 
-def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log):
+def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
     """The bench's preparation: the bin filled in layers of prepare.compaction_layer, each settled under
     gravity and then pressed by a plate covering the bin to prepare.compaction_pressure, held for
     prepare.relax_time and lifted off.  Returns x, radius, v of the bed (not yet struck off) and the
@@ -137,7 +137,7 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log):
         pv, pt = geometry.plate([0.5 * L[0], 0.5 * L[1], top + 0.5 * rmax], [0.5 * L[0], 0, 0], [0, 0.5 * L[1], 0])
         plate = Wall("compaction_plate", pv, pt, cfg.board.material)
         model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare, extra_walls=[plate])
-        solver = Solver(model, dt=cfg.settle_dt)
+        solver = Solver(model, dt=cfg.settle_dt, threads=threads)
         state = model.state()
         contacts = solver.contacts(state)
         steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
@@ -151,7 +151,7 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log):
             f"(target {pc.compaction_pressure / 1e3:.1f} kPa), plate at {z_plate:.4f} m")
     # lifted off: the last layer rests unloaded, as the bench's bed does before the test
     model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare)
-    solver = Solver(model, dt=cfg.settle_dt)
+    solver = Solver(model, dt=cfg.settle_dt, threads=threads)
     state = model.state()
     contacts = solver.contacts(state)
     steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
@@ -251,20 +251,20 @@ def worst_bond_count(contact_radius_factor: float) -> int:
     return 13 if contact_radius_factor >= 1.045 else 12
 
 
-def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
+def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=None):
     """Fill, settle unbonded, strike off; save the result to ``stage`` before anything can fail on it."""
     rng = np.random.default_rng(cfg.prepare.seed)
     if cfg.prepare.compaction_pressure > 0:
         log(f"prepare: filling in layers of {cfg.prepare.compaction_layer * 1000:g} mm, each pressed to "
             f"{cfg.prepare.compaction_pressure / 1e3:g} kPa, on {device}")
-        model, state, v_rms, steps = _fill_in_layers(cfg, device, rng, progress, log)
+        model, state, v_rms, steps = _fill_in_layers(cfg, device, rng, progress, log, threads)
         radius = model.radius_np
     else:
         x, radius = lattice(cfg, rng)
         log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
         vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
         model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
-        solver = Solver(model, dt=cfg.settle_dt)
+        solver = Solver(model, dt=cfg.settle_dt, threads=threads)
         state = model.state()
         contacts = solver.contacts(state)
         steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
@@ -293,8 +293,10 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log):
     return xs[keep], radius[keep], arrays["v"], settled, v_rms
 
 
-def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print) -> Path:
-    """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path."""
+def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print,
+            threads: int | None = None) -> Path:
+    """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path.  ``threads``: CPU
+    threads of each step (Solver(threads=...); None: the default serial step)."""
     device = wp.get_device(device)
     t_wall = time.perf_counter()
     worst = check_bond_step(cfg)
@@ -312,9 +314,9 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         log(f"prepare: using the settled bed {stage} ({len(xk)} particles; settled {sattrs['settle_time']:.3f} s, "
             f"rms speed {v_rms:.2e} m/s)")
     else:
-        xk, rk, vk, settled, v_rms = _settle_stage(cfg, device, stage, progress, log)
+        xk, rk, vk, settled, v_rms = _settle_stage(cfg, device, stage, progress, log, threads)
     model = build_model(cfg, xk, rk, device, velocity=vk, sensor=cfg.sensor_in_prepare)
-    solver = Solver(model, dt=cfg.dt)
+    solver = Solver(model, dt=cfg.dt, threads=threads)
     state = model.state()
     contacts = solver.contacts(state)
     settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax")

@@ -165,8 +165,11 @@ def _alive(pid: int) -> bool:
 class Run:
     """A vibration run; ``execute()`` returns the output path."""
 
-    def __init__(self, cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=None):
+    def __init__(self, cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=None,
+                 threads: int | None = None):
         self.cfg = cfg
+        self.threads = threads
+        """CPU threads of each step (Solver(threads=...); None: the default serial step)."""
         self.device = wp.get_device(device)
         self.out = Path(out) if out else default_output(cfg)
         self.ckpt = self.out.with_suffix(".ckpt.nc")
@@ -187,7 +190,7 @@ class Run:
         model = build_model(cfg, x, radius, self.device, moving=True, start_time=relax, sensor=cfg.sensor.enabled)
         self.model = model
         self.sampler = Sampler.from_scene(cfg, model)
-        self.solver = Solver(model, dt=cfg.dt, probes=self.sampler.probes)
+        self.solver = Solver(model, dt=cfg.dt, probes=self.sampler.probes, threads=self.threads)
         if cfg.soil.bonds is not None:
             self.solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
         self.bond_params = scene_bond_params(cfg)
@@ -218,7 +221,7 @@ class Run:
             self.log(f"run: using the 0-moment state {path}")
         else:
             self.log(f"run: no 0-moment state for depth {cfg.soil.depth * 1000:g} mm; preparing {path}")
-            prepare(cfg, self.device, out=path, progress=self.progress, log=self.log)
+            prepare(cfg, self.device, out=path, progress=self.progress, log=self.log, threads=self.threads)
         arrays, attrs = checkpoint.load(path)
         self.prepared_file = str(path)
         if cfg.sensor_in_prepare:

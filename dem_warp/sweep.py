@@ -141,17 +141,18 @@ def estimate_wall(cfg: SceneConfig, device_kind: str, prepared_seen: set) -> flo
     return n * steps / RATE[device_kind]
 
 
-def _run_task(scene_dict, source, overrides, device, resume):
+def _run_task(scene_dict, source, overrides, device, resume, threads=None):
     """One sweep task: (scene, overrides) -> output path.  Picklable, so an
     executor (concurrent.futures, or dask.distributed's ``client.get_executor()``)
     can run it in another process or on another machine."""
     from .scene import from_dict
     cfg = from_dict(scene_dict, source=source).with_overrides(overrides)
-    return str(Run(cfg, device, out=default_output(cfg), progress=False, log=lambda m: None).execute(resume=resume))
+    return str(Run(cfg, device, out=default_output(cfg), progress=False, log=lambda m: None,
+                   threads=threads).execute(resume=resume))
 
 
 def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "depth"), distances=False, resume=True,
-              dry_run=False, progress=True, log=None, executor=None, runs=None):
+              dry_run=False, progress=True, log=None, executor=None, runs=None, threads=None):
     """Run the design; with ``executor`` (a concurrent.futures.Executor) the
     incomplete runs are submitted as independent tasks and awaited.  ``runs``: override lists (a user's
     design, load_design) in place of the scene's single-factor design."""
@@ -168,7 +169,7 @@ def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "d
             outs.append(out)
             if out.exists() and is_complete(out):
                 continue
-            futures.append(executor.submit(_run_task, raw, cfg.source, ov, device, resume))
+            futures.append(executor.submit(_run_task, raw, cfg.source, ov, device, resume, threads))
         for f in futures:
             log(f"sweep: wrote {f.result()}")
         return outs
@@ -190,5 +191,5 @@ def run_sweep(cfg: SceneConfig, device, *, factors=("amplitude", "frequency", "d
             log(f"sweep: {i + 1}/{len(runs)} {run_name(c)} complete, skipped")
             continue
         log(f"sweep: {i + 1}/{len(runs)} {run_name(c)}")
-        Run(c, device, out=out, progress=progress, log=log).execute(resume=resume)
+        Run(c, device, out=out, progress=progress, log=log, threads=threads).execute(resume=resume)
     return outs

@@ -82,3 +82,23 @@ def test_threads_are_a_cpu_option_with_valid_counts():
         dw.Solver(model, dt=1e-6, threads=0)
     with pytest.raises(ConfigError, match="slices"):
         dw.Solver(model, dt=1e-6, threads=4, slices=2)
+
+
+def test_runs_with_threads_from_the_cli_give_the_same_bits(tiny_prepared, tmp_path):
+    """`dem-warp run --threads N` (the tiny scene, its sensor inserted): the run files of 1 and 2 threads
+    hold the same numbers bit for bit."""
+    import xarray as xr
+
+    from dem_warp.cli import main
+    from scenes import QUICKSTART, TINY
+    tmp, cfg, _ = tiny_prepared
+    outs = []
+    for n in (1, 2):
+        out = tmp_path / f"t{n}.nc"
+        argv = ["run", str(QUICKSTART), "--device", "cpu", "--no-progress", "--threads", str(n), "--out", str(out)]
+        for s in TINY + [f"output.prepared_dir='{tmp}/prepared'", "time.duration=0.05", "output.snapshot_cycle=-1"]:
+            argv += ["--set", s]
+        assert main(argv) == 0
+        outs.append(xr.open_dataset(out))
+    for k in outs[0].data_vars:
+        np.testing.assert_array_equal(outs[0][k].values, outs[1][k].values, err_msg=k)
