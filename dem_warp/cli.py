@@ -4,6 +4,7 @@
     dem-warp prepare  SCENE [--set k=v]  build the 0-moment state of the soil depth
     dem-warp run      SCENE [--set k=v] [--device cuda:0] [--resume] [--out FILE]
     dem-warp sweep    SCENE [--factors amplitude frequency depth] [--distances] [--resume] [--workers N|gpu]
+    dem-warp calibrate CALIBRATION.toml [--workers N | --scheduler ADDR]   fit soil parameters to a bench table
     dem-warp analyze  RUNS... --out DIR
     dem-warp vtk      RUN.nc --out DIR   particle snapshots for ParaView
 """
@@ -20,6 +21,9 @@ def _scene_args(p):
     p.add_argument("scene", help="scene TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene value, e.g. --set board.frequency=13 --set soil.depth='250 mm'")
+    p.add_argument("--set-file", dest="set_files", action="append", default=[], metavar="FILE",
+                   help="a TOML file of scene keys to override (e.g. the best.toml of dem-warp calibrate); "
+                        "applied before --set")
     p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,
@@ -92,6 +96,15 @@ def main(argv=None):
     p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
     p.add_argument("--report", default=None, help="after the sweep, write the tables and figures of its runs here "
                                                   "(dem-warp analyze on the design's complete runs)")
+    p = sub.add_parser("calibrate", help="search soil parameters until simulated peak pressures match a bench table")
+    p.add_argument("calibration", help="calibration TOML file (docs/calibration.md)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a value of the calibration's scene for every trial")
+    p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
+    p.add_argument("--workers", default=None, help="run each trial's conditions on a local dask.distributed cluster "
+                                                   "of N worker processes, or 'gpu': one per visible GPU")
+    p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
+    p.add_argument("--threads", type=int, default=None, help="CPU threads of each run's step (as for run)")
     p = sub.add_parser("analyze", help="tables and figures from run files")
     p.add_argument("runs", nargs="+", help="netCDF run files or folders")
     p.add_argument("--out", required=True, help="output folder")
@@ -120,7 +133,16 @@ def _sweep_report(outs, folder):
 
 
 def _dispatch(a):
-    from .scene import load_scene
+    from .scene import load_scene, load_set_file
+    if getattr(a, "set_files", None):
+        a.overrides = [o for f in a.set_files for o in load_set_file(f)] + a.overrides
+    if a.cmd == "calibrate":
+        from .calibrate import calibrate, load_calibration
+        cal = load_calibration(a.calibration, a.overrides)
+        dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None)) if (a.workers or a.scheduler) \
+            else _device(a.device)
+        calibrate(cal, dev, workers=a.workers, scheduler=a.scheduler, threads=a.threads)
+        return 0
     if a.cmd == "geometry":
         from .scenebuild import write_geometry
         cfg = load_scene(a.scene, check_files=False)  # it writes them

@@ -111,39 +111,63 @@ def _running(client) -> int:
         return 0
 
 
-def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
-                          distances=False, resume=True, log=None, runs=None, threads=None) -> SweepReport:
-    """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise ConfigError("--workers", workers or scheduler, "dask.distributed: pip install 'dem_warp[cluster]'") from None
-    from .factory import prepared_path
-    from .runner import default_output, is_complete, run_name
-    from .sweep import design_runs
-    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
-    if workers == "gpu":
-        device = "cuda:0"  # each worker sees its own card as cuda:0
-    raw = cfg.to_dict()
-    raw.pop("source", None)
-    report = SweepReport()
-    todo = []
-    for ov in (design_runs(cfg, factors, distances) if runs is None else runs):
-        c = cfg.with_overrides(ov)
-        out = default_output(c)
-        if out.exists() and is_complete(out):
-            report.skipped.append(str(out))
+class Cluster:
+    """A dask.distributed client that runs many sweeps (a calibration's trials) on the same workers:
+    a local cluster of ``workers`` processes (or ``"gpu"``: one per card), or the running scheduler at
+    ``scheduler``.  Use as a context manager; ``sweep`` runs one list of runs and returns its SweepReport."""
+
+    def __init__(self, device, *, workers=None, scheduler=None, log=None):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ConfigError("--workers", workers or scheduler,
+                              "dask.distributed: pip install 'dem_warp[cluster]'") from None
+        self.log = log or (lambda m: print(m, file=sys.stderr, flush=True))
+        self.device = "cuda:0" if workers == "gpu" else device  # each worker sees its own card as cuda:0
+        self.cluster = None
+        if scheduler is not None:
+            self.client = Client(scheduler)
         else:
-            todo.append((ov, c, out))
-    cluster = None
-    if scheduler is not None:
-        client = Client(scheduler)
-    else:
-        cluster = _local_cluster(workers if workers is not None else 2, device)
-        client = Client(cluster)
-    try:
-        report.dashboard = client.dashboard_link or ""
-        log(f"sweep: {len(todo)} runs to do ({len(report.skipped)} complete) on {len(client.scheduler_info()['workers'])} "
+            self.cluster = _local_cluster(workers if workers is not None else 2, self.device)
+            self.client = Client(self.cluster)
+        self.dashboard = self.client.dashboard_link or ""
+
+    @property
+    def workers(self) -> int:
+        return len(self.client.scheduler_info()["workers"])
+
+    def close(self):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def sweep(self, cfg, runs, *, resume=True, threads=None, quiet=False) -> SweepReport:
+        """The runs (override lists on ``cfg``) as tasks: one prepare per 0-moment state, one run each after
+        it; complete outputs skipped.  ``quiet``: no per-run log lines (a calibration logs its trials)."""
+        from distributed import as_completed
+
+        from .factory import prepared_path
+        from .runner import default_output, is_complete, run_name
+        log = (lambda m: None) if quiet else self.log
+        client, device = self.client, self.device
+        raw = cfg.to_dict()
+        raw.pop("source", None)
+        report = SweepReport(dashboard=self.dashboard)
+        todo = []
+        for ov in runs:
+            c = cfg.with_overrides(ov)
+            out = default_output(c)
+            if out.exists() and is_complete(out):
+                report.skipped.append(str(out))
+            else:
+                todo.append((ov, c, out))
+        log(f"sweep: {len(todo)} runs to do ({len(report.skipped)} complete) on {self.workers} "
             f"workers; dashboard {report.dashboard or '(none)'}")
         preps, futures = {}, {}
         for ov, c, out in todo:
@@ -177,7 +201,12 @@ def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=
         if report.failed:
             log(f"sweep: {len(report.failed)} of {len(futures)} runs failed: {sorted(report.failed)}")
         return report
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+
+
+def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
+                          distances=False, resume=True, log=None, runs=None, threads=None) -> SweepReport:
+    """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
+    from .sweep import design_runs
+    runs = design_runs(cfg, factors, distances) if runs is None else runs
+    with Cluster(device, workers=workers, scheduler=scheduler, log=log) as cl:
+        return cl.sweep(cfg, runs, resume=resume, threads=threads)

@@ -443,6 +443,27 @@ def load_scene(path, overrides=(), *, check_files: bool = True) -> SceneConfig:
     return from_dict(raw, source=str(path), check_files=check_files)
 
 
+def load_set_file(path) -> list:
+    """An override file (TOML; dotted keys such as ``soil.bonds.normal_stiffness = 8.1e8``, or tables) as the
+    list of ``key=value`` overrides --set takes, in file order: what ``dem-warp calibrate`` writes (best.toml)."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError("--set-file", str(path), f"a readable TOML file of scene keys ({type(e).__name__}: {e})") from None
+    out = []
+
+    def walk(d, prefix):
+        for k, v in d.items():
+            key = f"{prefix}{k}"
+            if isinstance(v, dict):
+                walk(v, key + ".")
+            else:
+                out.append(f"{key}={json.dumps(v)}")
+    walk(raw, "")
+    return out
+
+
 def apply_override(raw: dict, text: str):
     """Apply ``section.key=value`` to a raw scene dict (value parsed as TOML, else a string)."""
     if "=" not in text:
@@ -454,6 +475,9 @@ def apply_override(raw: dict, text: str):
     except tomllib.TOMLDecodeError:
         val = value.strip()
     parts = key.split(".")
+    if parts[0] == "interactions" and len(parts) == 3 and "/" in parts[1]:  # interactions.soil/steel.static_friction
+        _override_interaction(raw, key, parts[1], parts[2], val)
+        return
     d = raw
     for p in parts[:-1]:
         nxt = d.get(p)
@@ -463,6 +487,24 @@ def apply_override(raw: dict, text: str):
             raise ConfigError(key, value, f"'{p}' is a value, not a section")
         d = nxt
     d[parts[-1]] = val
+
+
+def _override_interaction(raw: dict, key: str, pair: str, field: str, val):
+    """``interactions.A/B.field=value``: the entry of the pair (A, B) in either order."""
+    a, b = (s.strip() for s in pair.split("/", 1))
+    for it in raw.get("interactions") or []:
+        if isinstance(it, (list, tuple)):  # round trip of to_dict: [a, b, values]
+            if (it[0], it[1]) in ((a, b), (b, a)):
+                it[2][field] = val
+                return
+        else:
+            sides = it.get("pair") or [it.get("a"), it.get("b")]
+            if list(sides) in ([a, b], [b, a]):
+                it[field] = val
+                return
+    pairs = [f"{it[0]}/{it[1]}" if isinstance(it, (list, tuple)) else "/".join(it.get("pair") or [it.get("a"), it.get("b")])
+             for it in raw.get("interactions") or []]
+    raise ConfigError(key, val, f"an interaction of the scene; pairs: {pairs}")
 
 
 # --------------------------------------------------------------------------- validation

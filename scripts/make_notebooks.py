@@ -124,6 +124,47 @@ else:
     cmp["within_10pct"] = cmp.relative_error.abs() <= 0.10
     display(cmp[["frequency_Hz", "distance_m", "peak_kPa", "sim_kPa", "relative_error", "within_10pct"]])'''),
     ],
+    "06_calibration.ipynb": [
+        ("md", "# Calibration\n\nThe log of a `dem-warp calibrate` run (docs/calibration.md): every trial's parameter "
+               "values, objective J (weighted rms relative error of the simulated peak pressures) and per-target "
+               "simulated values; the best trial against the bench table, with the parity line and the study's "
+               "±10 % band. Point `DEM_WARP_CALIBRATION` at the calibration's `out` folder."),
+        ("code", '''import os
+from pathlib import Path
+import numpy as np
+import pandas as pd
+import matplotlib.pyplot as plt
+from dem_warp.calibrate import plot_parity
+
+ROOT = Path.cwd() if (Path.cwd() / "scenes").exists() else Path.cwd().parent
+OUT = Path(os.environ.get("DEM_WARP_CALIBRATION", ROOT / "calibration"))
+log_path = OUT / "trials.csv"
+if not log_path.exists():
+    raise SystemExit(f"no calibration log at {log_path}: run `dem-warp calibrate CALIBRATION.toml` first "
+                     "(docs/calibration.md), or set DEM_WARP_CALIBRATION")
+trials = pd.read_csv(log_path)
+params = [c for c in trials.columns if c.startswith("param:")]
+print(f"{len(trials)} trials, {int((trials.status == 'ok').sum())} successful; parameters: "
+      + ", ".join(c[6:] for c in params))
+trials'''),
+        ("code", '''fig, axes = plt.subplots(1, 1 + len(params), figsize=(4.2 * (1 + len(params)), 3.6))
+axes = np.atleast_1d(axes)
+ok = trials[trials.status == "ok"]
+axes[0].plot(ok.trial, ok.objective, "o", ms=4, label="trial")
+axes[0].plot(ok.trial, ok.objective.cummin(), "k-", lw=1, label="best so far")
+axes[0].set_xlabel("trial"); axes[0].set_ylabel("J (rms relative error)"); axes[0].set_yscale("log")
+axes[0].legend(fontsize=7); axes[0].set_title("objective of each trial", fontsize=9)
+for ax, c in zip(axes[1:], params):
+    ax.plot(ok[c], ok.objective, "o", ms=4)
+    ax.set_xlabel(c[6:] + " [SI]"); ax.set_ylabel("J"); ax.set_yscale("log"); ax.set_xscale("log")
+    ax.set_title(f"J against {c[6:].split('.')[-1]}", fontsize=9)
+fig.tight_layout()'''),
+        ("code", '''cmp = pd.read_csv(OUT / "comparison.csv")
+cmp["within_10pct"] = cmp.relative_error.abs() <= 0.10
+plot_parity(cmp, OUT / "parity_notebook.png", title="best trial against the bench table")
+display(cmp[["target", "measured_Pa", "simulated_Pa", "relative_error", "within_10pct"]])
+print((OUT / "best.toml").read_text())'''),
+    ],
 }
 
 

@@ -33,6 +33,17 @@ def tiny_runs(tmp_path_factory):
     df = pk.assign_coords(frequency=runs.frequency).to_dataframe(name="p").dropna().reset_index()
     bench = pd.DataFrame({"frequency_Hz": df.frequency, "distance_m": df.distance, "peak_kPa": df.p / 1e3 * 1.05})
     bench.to_csv(tmp / "bench.csv", index=False)
+    # a calibration log for the calibration notebook: two trials through the CLI against these bench values
+    from dem_warp.cli import main
+    from scenes import QUICKSTART, TINY
+    t = bench[bench.distance_m.round(6).isin([0.02, 0.07]) & (bench.peak_kPa > 0)]
+    t.rename(columns={"peak_kPa": "measured_kPa"}).to_csv(tmp / "targets.csv", index=False)
+    ov = TINY + [f"output.dir='{tmp}/cal_runs'", f"output.prepared_dir='{tmp}/prepared'", "time.duration=0.25"]
+    (tmp / "cal.toml").write_text(f'scene = "{QUICKSTART}"\ntargets = "targets.csv"\nbudget = 2\nout = "cal"\n'
+                                  f'overrides = {ov!r}\n[parameters."materials.soil.shear_modulus"]\n'
+                                  'low = "8 MPa"\nhigh = "12 MPa"\n')
+    assert main(["calibrate", str(tmp / "cal.toml"), "--device", "cpu"]) == 0
+    assert len((tmp / "cal" / "trials.csv").read_text().splitlines()) == 3  # header + 2 trials
     return tmp
 
 
@@ -41,6 +52,7 @@ def test_notebook_runs(nb_path, tiny_runs, monkeypatch):
     monkeypatch.setenv("DEM_WARP_RUNS", str(Path(tiny_runs) / "runs"))
     monkeypatch.setenv("DEM_WARP_BENCH", str(Path(tiny_runs) / "bench.csv"))
     monkeypatch.setenv("DEM_WARP_SPECTRUM_DISTANCE", "0.07")
+    monkeypatch.setenv("DEM_WARP_CALIBRATION", str(Path(tiny_runs) / "cal"))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(nb_path, as_version=4)
     NotebookClient(nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
@@ -49,3 +61,8 @@ def test_notebook_runs(nb_path, tiny_runs, monkeypatch):
     if nb_path.name.startswith("05"):
         text = "".join(str(o.get("data", {}).get("text/plain", "")) for c in nb.cells for o in c.get("outputs", []))
         assert "within_10pct" in text
+    if nb_path.name.startswith("06"):
+        text = "".join(str(o.get("text", "")) + str(o.get("data", {}).get("text/plain", ""))
+                       for c in nb.cells for o in c.get("outputs", []))
+        assert "2 trials, 2 successful; parameters: materials.soil.shear_modulus" in text
+        assert "within_10pct" in text and "materials.soil.shear_modulus = " in text
