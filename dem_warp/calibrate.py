@@ -145,7 +145,7 @@ class Calibration:
         import xarray as xr
 
         from .analysis.core import peak_pressure
-        from .runner import default_output
+        from .output import default_output
         sim = {}
         for ((a, f, h), _), ov in zip(self.conditions(), self.trial_runs()):
             path = default_output(cfg.with_overrides(ov))

@@ -19,7 +19,8 @@ import xarray as xr
 from .errors import OutputError
 
 from .model import Model, State
-from .solver import Bonds, Contacts, Solver
+from .contacts import Contacts
+from .solver import Bonds, Solver
 
 FORMAT = "dem_warp-checkpoint-1"
 
@@ -144,13 +145,13 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     if half != solver.half:
         arrays = convert_layout(arrays, solver.half)
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
-    c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap, slot_major=solver.slot_major)
+    c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap, half=solver.half, slot_major=solver.slot_major,
+                 chunk=solver.chunk)
     c.load_lists(arrays["nbr_count"], np.asarray(arrays["nbr_index"]).reshape(-1, cap),
                  np.asarray(arrays["nbr_shear"]).reshape(-1, cap, 3))
     c.x_ref.assign(wp.array(np.asarray(arrays["x_ref"], np.float32), dtype=wp.vec3, device=d))
     c.wall_shear.assign(wp.array(np.asarray(arrays["wall_shear"], np.float32), dtype=wp.vec3, device=d))
     c.rebuild_flag.zero_()
-    c.half = solver.half
     c.rebuild_count = int(np.asarray(arrays["rebuild_count"])[0])
     if "wall_mask" in arrays and len(np.asarray(arrays["wall_mask"])) == m.particle_count:
         c.wall_mask.assign(wp.array(np.asarray(arrays["wall_mask"], np.int32), dtype=int, device=d))

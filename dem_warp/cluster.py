@@ -76,7 +76,7 @@ def _prepare_task(scene_dict, source, overrides, device, threads=None):
 def _run_task(scene_dict, source, overrides, device, resume, prepared, threads=None):
     """One run after its 0-moment state (``prepared``: the prepare task's result, a dependency); returns
     (output path, whether it continued from a checkpoint: a rescheduled task after a worker died)."""
-    from .runner import default_output
+    from .output import default_output
     from .scene import from_dict
     from .sweep import _run_task as run_one
     out = default_output(from_dict(scene_dict, source=source).with_overrides(overrides))
@@ -153,7 +153,7 @@ class Cluster:
         from distributed import as_completed
 
         from .factory import prepared_path
-        from .runner import default_output, is_complete, run_name
+        from .output import default_output, is_complete, run_name
         log = (lambda m: None) if quiet else self.log
         client, device = self.client, self.device
         raw = cfg.to_dict()

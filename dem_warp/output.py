@@ -7,14 +7,24 @@
 dimensions, units and long name; ``docs/output.md`` documents exactly these
 (``tests/test_output.py`` checks it).  The runner builds its files here and
 so does :func:`dem_warp.analysis.synthetic.synthetic_run`, so the analysis
-is tested on files of the same shape as the simulation's.
+is tested on files of the same shape as the simulation's.  Also here: the run file on disk (its name,
+``is_complete``, the scene it holds, ``check_writable``, the ``RunLock`` beside it).
 """
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
+
+from .errors import OutputError
+
+if TYPE_CHECKING:
+    from .scene import SceneConfig
 
 COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 """Order of the probe stress components."""
@@ -159,3 +169,110 @@ def validate(ds: xr.Dataset, *, require_attrs=True) -> xr.Dataset:
         if missing:
             raise ContractError(f"run file lacks attributes {missing}")
     return ds
+
+
+# --------------------------------------------------------------------------- the run file on disk: its name,
+# whether it is complete, the scene it holds, its lock
+
+
+def run_name(cfg: SceneConfig) -> str:
+    sens = f"_L{round(cfg.sensor.distance * 1000):d}mm" if cfg.sensor.enabled else "_probes"
+    return (f"{cfg.name}_A{cfg.board.amplitude * 1000:g}mm_f{cfg.board.frequency:g}Hz"
+            f"_H{round(cfg.soil.depth * 1000):d}mm{sens}")
+
+
+def default_output(cfg: SceneConfig) -> Path:
+    """output.dir (relative to the working directory) / run_name.nc"""
+    return Path(cfg.output.dir) / f"{run_name(cfg)}.nc"
+
+
+def is_complete(path) -> bool:
+    """True when ``path`` is a run file whose attribute ``complete`` is 1 (False if absent or unreadable)."""
+    path = Path(path)
+    if not path.exists():
+        return False
+    try:
+        with xr.open_dataset(path) as ds:
+            return int(ds.attrs.get("complete", 0)) == 1
+    except (OSError, ValueError):
+        return False
+
+
+def _scene_difference(path, cfg: SceneConfig) -> str:
+    """Dotted keys in which the scene recorded in run file ``path`` differs from ``cfg`` ('' if none)."""
+    try:
+        with xr.open_dataset(path) as ds:
+            old = json.loads(ds.attrs.get("scene_json", "{}"))
+    except (OSError, ValueError):
+        return ""
+    new = json.loads(cfg.to_json())
+    keys = []
+
+    def walk(a, b, prefix):
+        if isinstance(a, dict) and isinstance(b, dict):
+            for k in sorted(set(a) | set(b)):
+                walk(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
+        elif a != b and prefix != "source":
+            keys.append(prefix)
+    walk(old, new, "")
+    return ", ".join(keys[:6]) + (" ..." if len(keys) > 6 else "")
+
+
+def check_writable(path):
+    """Create the output folder and make sure a file can be written there, before any computing."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.parent / f".{path.name}.{os.getpid()}.probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise OutputError(f"cannot write to {path.parent} ({e.strerror or e}); choose another --out or output.dir") from None
+
+
+class RunLock:
+    """Exclusive lock ``RUN.nc.lock`` (holding the pid) while a run writes ``RUN.nc``.
+
+    A lock whose process no longer exists (a run killed with -9) is stale
+    and taken over; a live one makes the second run refuse at its start.
+    """
+
+    def __init__(self, out):
+        self.path = Path(str(out) + ".lock")
+        self.held = False
+
+    def __enter__(self):
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                except (OSError, ValueError):
+                    pid = 0
+                if pid > 0 and _alive(pid) and pid != os.getpid():
+                    raise OutputError(f"another run (pid {pid}) is writing {str(self.path)[:-5]}; wait for it to finish, "
+                                      f"or remove {self.path} if no such run exists") from None
+                self.path.unlink(missing_ok=True)  # stale: its process is gone
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            self.held = True
+            return self
+        raise OutputError(f"could not take the lock {self.path}; remove it if no run is writing")
+
+    def __exit__(self, *exc):
+        if self.held:
+            self.path.unlink(missing_ok=True)
+            self.held = False
+        return False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

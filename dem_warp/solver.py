@@ -1,4 +1,4 @@
-"""Contacts (neighbour list + tangential history), Bonds, and the Solver.
+"""Bonds and the Solver (the contact search, Contacts, is dem_warp.contacts).
 
     solver = Solver(model, dt=4e-5)
     contacts = solver.contacts(state)          # builds the first list
@@ -20,112 +20,13 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
-from .broadphase import CellGrid
+from .contacts import Contacts
 from .errors import ConfigError, check_range
 from .laws.bond import BondParams, make_bond_params
 from .model import Model, State
 
 MAX_SLICES = 64
 """Most particle slices a threaded CPU step may use (Solver.slices)."""
-
-
-def _empty_list(n, capacity, device, slot_major=False):
-    nl = K.NeighborList()
-    nl.capacity = int(capacity)
-    nl.stride_i, nl.stride_k = (1, int(n)) if slot_major else (int(capacity), 1)
-    nl.count = wp.zeros(n, dtype=int, device=device)
-    nl.index = wp.zeros(n * capacity, dtype=int, device=device)
-    nl.shear = wp.zeros(n * capacity, dtype=wp.vec3, device=device)
-    return nl
-
-
-class Contacts:
-    """Neighbour list with skin, per-contact tangential history, wall history."""
-
-    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dims=None, wall_skin=None,
-                 slot_major: bool = False):
-        d = model.device
-        n = model.particle_count
-        self._n, self._device = n, d
-        self.slot_major = bool(slot_major)
-        """Storage order of the list's slots (see NeighborList.stride_i); host copies are always [N, K]."""
-        self.skin = float(skin)
-        """Verlet skin [m]."""
-        self.query_radius = 2.0 * model.radius_max + self.skin
-        """Search radius of the neighbour grid [m]."""
-        self.list = self.empty_list(capacity)
-        self.spare = self.empty_list(capacity)
-        self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
-        """Positions at the last build [m], shape [N]."""
-        self.wall_shear = wp.zeros(n * max(len(model.walls), 1), dtype=wp.vec3, device=d)
-        """Tangential history of particle-wall contacts [m], shape [N*W]."""
-        self.wall_skin = float(wall_skin if wall_skin is not None else 2.0 * model.radius_max)
-        """Distance a wall may move between rebuilds (x2 safety in the masks) [m]."""
-        self.wall_mask = wp.zeros(n, dtype=int, device=d)
-        """Bit w set: wall w is a contact candidate of the particle, shape [N]."""
-        self.wall_offset_ref = wp.zeros(max(len(model.walls), 1), dtype=wp.vec3, device=d)
-        """Wall offsets at the last build [m], shape [W]."""
-        self.rebuild_flag = wp.ones(1, dtype=int, device=d)
-        self.overflow = wp.zeros(1, dtype=int, device=d)
-        self.halt = wp.zeros(1, dtype=int, device=d)
-        """1 after a build inside a captured graph overflowed: the graph's remaining steps do nothing."""
-        self.rebuilds_dev = wp.zeros(1, dtype=int, device=d)
-        """Builds done inside captured graphs."""
-        self.grid = CellGrid(n, self.query_radius, d, dims=grid_dims)
-        """Broadphase (cell = query radius); built from fixed buffers, so a rebuild inside a graph allocates nothing."""
-        self._rebuilds_host = 0
-        self.grow_count = 0
-        self.half = 0
-        """1: the list holds each pair once (j > i); 0: both directions."""
-
-    @property
-    def capacity(self) -> int:
-        return self.list.capacity
-
-    @property
-    def rebuild_count(self) -> int:
-        """Neighbour-list builds so far (eager and in graphs; reading it synchronises)."""
-        return self._rebuilds_host + int(self.rebuilds_dev.numpy()[0])
-
-    @rebuild_count.setter
-    def rebuild_count(self, value: int):
-        self._rebuilds_host = int(value)
-        self.rebuilds_dev.zero_()
-
-    def empty_list(self, capacity):
-        return _empty_list(self._n, capacity, self._device, self.slot_major)
-
-    def pairs(self):
-        """Current neighbour pairs (i < j) as an int array [P, 2] (host copy)."""
-        cap = self.list.capacity
-        cnt, idx, _ = self.numpy_lists()
-        mask = np.arange(cap)[None, :] < cnt[:, None]
-        ii = np.repeat(np.arange(len(cnt)), cnt)
-        jj = idx[mask]  # row-major: the same order as ii
-        keep = ii < jj
-        return np.stack([ii[keep], jj[keep]], axis=1)
-
-    def numpy_lists(self):
-        """(count [N], index [N, K], shear [N, K, 3] in m) host copies, whatever the storage order."""
-        cap = self.list.capacity
-        idx, sh = self.list.index.numpy(), self.list.shear.numpy()
-        if self.slot_major:
-            return self.list.count.numpy(), idx.reshape(cap, -1).T.copy(), sh.reshape(cap, -1, 3).transpose(1, 0, 2).copy()
-        return self.list.count.numpy(), idx.reshape(-1, cap), sh.reshape(-1, cap, 3)
-
-    def load_lists(self, count, index, shear):
-        """Set the list from host arrays count [N], index [N, K], shear [N, K, 3] (m)."""
-        index = np.asarray(index, np.int32)
-        shear = np.asarray(shear, np.float32)
-        cap = index.shape[1]
-        self.list = self.empty_list(cap)
-        self.spare = self.empty_list(cap)
-        if self.slot_major:
-            index, shear = index.T, shear.transpose(1, 0, 2)
-        d = self._device
-        self.list.count.assign(wp.array(np.asarray(count, np.int32), dtype=int, device=d))
-        self.list.index.assign(wp.array(np.ascontiguousarray(index).reshape(-1), dtype=int, device=d))
-        self.list.shear.assign(wp.array(np.ascontiguousarray(shear).reshape(-1, 3), dtype=wp.vec3, device=d))
 
 
 class Bonds:
@@ -398,31 +299,14 @@ class Solver:
                               f"(z = {z} bonds on one particle; see Solver.bond_time_step_bound)")
 
     def contacts(self, state: State) -> Contacts:
-        c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity, slot_major=self.slot_major)
-        c.half = self.half
-        self.rebuild(state, c)
+        c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity, half=self.half, slot_major=self.slot_major,
+                     chunk=self.chunk)
+        c.rebuild(state, self.probes)
         return c
 
     def rebuild(self, state: State, c: Contacts):
-        """Rebuild the neighbour list now (grows capacity on overflow)."""
-        m = self.model
-        d = m.device
-        c.grid.build(state.x)
-        while True:
-            c.overflow.zero_()
-            if c.spare.capacity != c.list.capacity and c.spare.capacity < c.list.capacity:
-                c.spare = c.empty_list(c.list.capacity)
-            wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
-                      inputs=[c.grid.data, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
-                              c.overflow, c.x_ref, self.half, m.particle_count, self.chunk], device=d)
-            need = int(c.overflow.numpy()[0])
-            if need == 0:
-                break
-            c.spare = c.empty_list(int(math.ceil(need * 1.25)))
-            c.grow_count += 1
-        c.list, c.spare = c.spare, c.list
-        c._rebuilds_host += 1
-        self._rebuild_walls_probes(state, c)
+        """Rebuild the neighbour list now (grows capacity on overflow): Contacts.rebuild."""
+        c.rebuild(state, self.probes)
 
     def step(self, state: State, contacts: Contacts, bonds: Bonds | None = None):
         """Advance ``state`` by one dt, in place (one host synchronisation: the rebuild check)."""
@@ -494,7 +378,7 @@ class Solver:
             with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
                 for _ in range(steps):
                     self._launch_step(state, c, b, c.halt)
-                    wp.capture_if(c.rebuild_flag, on_true=lambda: self._rebuild_captured(state, c))
+                    wp.capture_if(c.rebuild_flag, on_true=lambda: c.rebuild_captured(state, self.probes))
         except Exception as e:  # e.g. a driver without conditional graph nodes (CUDA < 12.4)
             warnings.warn(f"dem_warp: graph capture failed on {self.model.device} ({type(e).__name__}: {e}); "
                           "stepping without graphs (Solver.graph = False)", RuntimeWarning, stacklevel=3)
@@ -502,36 +386,6 @@ class Solver:
             return None
         self._graphs[steps] = (key, cap.graph)
         return cap.graph
-
-    def _rebuild_captured(self, state: State, c: Contacts):
-        """The rebuild as it runs inside a graph: fixed buffers (build into
-        ``spare``, copy back), no host reads; an overflow halts (see advance)."""
-        m = self.model
-        d = m.device
-        n = m.particle_count
-        c.grid.build(state.x)
-        c.overflow.zero_()
-        wp.launch(K.build_neighbors_kernel, dim=self._dim(n),
-                  inputs=[c.grid.data, state.x, m.particles.radius, c.query_radius, c.skin, c.list, c.spare,
-                          c.overflow, c.x_ref, self.half, n, self.chunk], device=d)
-        wp.launch(K.rebuild_done_kernel, dim=1, inputs=[c.overflow, c.halt, c.rebuilds_dev], device=d)
-        wp.launch(K.copy_list_kernel, dim=self._dim(n), inputs=[c.spare, c.list, c.halt, n, self.chunk], device=d)
-        self._rebuild_walls_probes(state, c)
-
-    def _rebuild_walls_probes(self, state: State, c: Contacts):
-        m = self.model
-        d = m.device
-        if m.wall_data.count:
-            if m.wall_data.count > 31:
-                raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
-            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
-                      inputs=[state.time, m.wall_data, c.wall_offset_ref, 1e30, c.rebuild_flag, 0], device=d)
-            wp.launch(K.wall_mask_kernel, dim=m.particle_count,
-                      inputs=[state.x, m.particles.radius, m.wall_data, 0.5 * c.skin + c.wall_skin, c.wall_mask,
-                              c.wall_offset_ref], device=d)
-        c.rebuild_flag.zero_()
-        if self.probes.count > 0:
-            wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[state.x, self.probes], device=d)
 
     def _launch_step(self, state: State, contacts: Contacts, b: Bonds, halt):
         if self.threads is not None:
@@ -582,7 +436,7 @@ def load_kernels(device, log=print):
         log(f"kernels: compiling for {dev.alias} (first use; ~15 s on a 2-core CPU, about a minute on a fresh GPU "
             f"machine; cached in {cache or 'the kernel cache'} after)")
     t = time.perf_counter()
-    for mod in (K, broadphase):
+    for mod in (*K.MODULES, broadphase):
         wp.load_module(mod, device=dev)
     took = time.perf_counter() - t
     if took > 2.0:

@@ -16,7 +16,8 @@ import sys
 import xarray as xr
 
 from .progress import format_duration
-from .runner import Run, default_output, is_complete, run_name
+from .output import default_output, is_complete, run_name
+from .runner import Run
 from .scene import SceneConfig
 
 FACTORS = {"amplitude": "board.amplitude", "frequency": "board.frequency", "depth": "soil.depth"}

@@ -14,7 +14,8 @@ import pytest
 
 from dem_warp.analysis.synthetic import synthetic_run
 from dem_warp.errors import ConfigError, OutputError
-from dem_warp.runner import Run, RunLock, is_complete
+from dem_warp.output import RunLock, is_complete
+from dem_warp.runner import Run
 from dem_warp.scene import load_scene
 from scenes import QUICKSTART, ROOT, tiny
 

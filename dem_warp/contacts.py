@@ -1,0 +1,184 @@
+"""The contact search: the neighbour list with a Verlet skin and each contact's tangential history.
+
+    contacts = Contacts(model, skin, capacity=16, half=0, slot_major=True)
+    contacts.rebuild(state, probes)               # eager: grows the capacity when a build overflows
+    contacts.rebuild_captured(state, probes)      # inside a captured graph: fixed buffers, no host reads
+
+Two layouts (``half``): each pair once (j > i), the reactions added to both ends -- the CPU's serial
+default; or both directions, each particle gathering its own forces -- CUDA and the threaded CPU step.
+Two storage orders (``slot_major``): a particle's slots together (CPU) or each slot's particles together
+(coalesced on CUDA); host copies are always [N, K].  The Solver picks both for its device
+(Solver.half, Solver.slot_major) and passes them here; checkpoints convert between layouts
+(checkpoint.convert_layout).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from . import kernels as K
+from .broadphase import CellGrid
+from .model import Model, State
+
+
+def _empty_list(n, capacity, device, slot_major=False):
+    nl = K.NeighborList()
+    nl.capacity = int(capacity)
+    nl.stride_i, nl.stride_k = (1, int(n)) if slot_major else (int(capacity), 1)
+    nl.count = wp.zeros(n, dtype=int, device=device)
+    nl.index = wp.zeros(n * capacity, dtype=int, device=device)
+    nl.shear = wp.zeros(n * capacity, dtype=wp.vec3, device=device)
+    return nl
+
+
+class Contacts:
+    """Neighbour list with skin, per-contact tangential history, wall history."""
+
+    def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dims=None, wall_skin=None, *,
+                 half: int = 0, slot_major: bool = False, chunk: int | None = None):
+        d = model.device
+        n = model.particle_count
+        self.model = model
+        self._n, self._device = n, d
+        self.half = int(half)
+        """1: the list holds each pair once (j > i; the CPU's layout, pair reactions added to both ends);
+        0: both directions (each particle gathers its own forces: CUDA, and the threaded CPU step)."""
+        self.slot_major = bool(slot_major)
+        """Storage order of the list's slots (see NeighborList.stride_i); host copies are always [N, K]."""
+        self.chunk = int(chunk if chunk is not None else (1 if d.is_cuda else 256))
+        """Work items per thread of the build kernels (as Solver.chunk)."""
+        self.skin = float(skin)
+        """Verlet skin [m]."""
+        self.query_radius = 2.0 * model.radius_max + self.skin
+        """Search radius of the neighbour grid [m]."""
+        self.list = self.empty_list(capacity)
+        self.spare = self.empty_list(capacity)
+        self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
+        """Positions at the last build [m], shape [N]."""
+        self.wall_shear = wp.zeros(n * max(len(model.walls), 1), dtype=wp.vec3, device=d)
+        """Tangential history of particle-wall contacts [m], shape [N*W]."""
+        self.wall_skin = float(wall_skin if wall_skin is not None else 2.0 * model.radius_max)
+        """Distance a wall may move between rebuilds (x2 safety in the masks) [m]."""
+        self.wall_mask = wp.zeros(n, dtype=int, device=d)
+        """Bit w set: wall w is a contact candidate of the particle, shape [N]."""
+        self.wall_offset_ref = wp.zeros(max(len(model.walls), 1), dtype=wp.vec3, device=d)
+        """Wall offsets at the last build [m], shape [W]."""
+        self.rebuild_flag = wp.ones(1, dtype=int, device=d)
+        self.overflow = wp.zeros(1, dtype=int, device=d)
+        self.halt = wp.zeros(1, dtype=int, device=d)
+        """1 after a build inside a captured graph overflowed: the graph's remaining steps do nothing."""
+        self.rebuilds_dev = wp.zeros(1, dtype=int, device=d)
+        """Builds done inside captured graphs."""
+        self.grid = CellGrid(n, self.query_radius, d, dims=grid_dims)
+        """Broadphase (cell = query radius); built from fixed buffers, so a rebuild inside a graph allocates nothing."""
+        self._rebuilds_host = 0
+        self.grow_count = 0
+
+    @property
+    def capacity(self) -> int:
+        return self.list.capacity
+
+    @property
+    def rebuild_count(self) -> int:
+        """Neighbour-list builds so far (eager and in graphs; reading it synchronises)."""
+        return self._rebuilds_host + int(self.rebuilds_dev.numpy()[0])
+
+    @rebuild_count.setter
+    def rebuild_count(self, value: int):
+        self._rebuilds_host = int(value)
+        self.rebuilds_dev.zero_()
+
+    def empty_list(self, capacity):
+        return _empty_list(self._n, capacity, self._device, self.slot_major)
+
+    def pairs(self):
+        """Current neighbour pairs (i < j) as an int array [P, 2] (host copy)."""
+        cap = self.list.capacity
+        cnt, idx, _ = self.numpy_lists()
+        mask = np.arange(cap)[None, :] < cnt[:, None]
+        ii = np.repeat(np.arange(len(cnt)), cnt)
+        jj = idx[mask]  # row-major: the same order as ii
+        keep = ii < jj
+        return np.stack([ii[keep], jj[keep]], axis=1)
+
+    def numpy_lists(self):
+        """(count [N], index [N, K], shear [N, K, 3] in m) host copies, whatever the storage order."""
+        cap = self.list.capacity
+        idx, sh = self.list.index.numpy(), self.list.shear.numpy()
+        if self.slot_major:
+            return self.list.count.numpy(), idx.reshape(cap, -1).T.copy(), sh.reshape(cap, -1, 3).transpose(1, 0, 2).copy()
+        return self.list.count.numpy(), idx.reshape(-1, cap), sh.reshape(-1, cap, 3)
+
+    def load_lists(self, count, index, shear):
+        """Set the list from host arrays count [N], index [N, K], shear [N, K, 3] (m)."""
+        index = np.asarray(index, np.int32)
+        shear = np.asarray(shear, np.float32)
+        cap = index.shape[1]
+        self.list = self.empty_list(cap)
+        self.spare = self.empty_list(cap)
+        if self.slot_major:
+            index, shear = index.T, shear.transpose(1, 0, 2)
+        d = self._device
+        self.list.count.assign(wp.array(np.asarray(count, np.int32), dtype=int, device=d))
+        self.list.index.assign(wp.array(np.ascontiguousarray(index).reshape(-1), dtype=int, device=d))
+        self.list.shear.assign(wp.array(np.ascontiguousarray(shear).reshape(-1, 3), dtype=wp.vec3, device=d))
+
+    def _dim(self, n: int) -> int:
+        return (n + self.chunk - 1) // self.chunk
+
+    def rebuild(self, state: State, probes):
+        """Build the list now, from the cell grid, carrying each pair's tangential history over; a build that
+        finds more neighbours than the capacity grows it (x1.25 of the most found) and builds again from the
+        intact old list, so nothing is dropped.  Then the walls' masks and the probes' members."""
+        m = self.model
+        d = m.device
+        self.grid.build(state.x)
+        while True:
+            self.overflow.zero_()
+            if self.spare.capacity != self.list.capacity and self.spare.capacity < self.list.capacity:
+                self.spare = self.empty_list(self.list.capacity)
+            wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
+                      inputs=[self.grid.data, state.x, m.particles.radius, self.query_radius, self.skin, self.list,
+                              self.spare, self.overflow, self.x_ref, self.half, m.particle_count, self.chunk], device=d)
+            need = int(self.overflow.numpy()[0])
+            if need == 0:
+                break
+            self.spare = self.empty_list(int(math.ceil(need * 1.25)))
+            self.grow_count += 1
+        self.list, self.spare = self.spare, self.list
+        self._rebuilds_host += 1
+        self._walls_probes(state, probes)
+
+    def rebuild_captured(self, state: State, probes):
+        """The rebuild as it runs inside a captured graph: fixed buffers (build into ``spare``, copy back), no
+        host reads; an overflow sets ``halt`` (Solver.advance then grows the list eagerly)."""
+        m = self.model
+        d = m.device
+        n = m.particle_count
+        self.grid.build(state.x)
+        self.overflow.zero_()
+        wp.launch(K.build_neighbors_kernel, dim=self._dim(n),
+                  inputs=[self.grid.data, state.x, m.particles.radius, self.query_radius, self.skin, self.list,
+                          self.spare, self.overflow, self.x_ref, self.half, n, self.chunk], device=d)
+        wp.launch(K.rebuild_done_kernel, dim=1, inputs=[self.overflow, self.halt, self.rebuilds_dev], device=d)
+        wp.launch(K.copy_list_kernel, dim=self._dim(n), inputs=[self.spare, self.list, self.halt, n, self.chunk],
+                  device=d)
+        self._walls_probes(state, probes)
+
+    def _walls_probes(self, state: State, probes):
+        """Which walls each particle may touch until the next build, and which probe holds it."""
+        m = self.model
+        d = m.device
+        if m.wall_data.count:
+            if m.wall_data.count > 31:
+                raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
+            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
+                      inputs=[state.time, m.wall_data, self.wall_offset_ref, 1e30, self.rebuild_flag, 0], device=d)
+            wp.launch(K.wall_mask_kernel, dim=m.particle_count,
+                      inputs=[state.x, m.particles.radius, m.wall_data, 0.5 * self.skin + self.wall_skin,
+                              self.wall_mask, self.wall_offset_ref], device=d)
+        self.rebuild_flag.zero_()
+        if probes.count > 0:
+            wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[state.x, probes], device=d)

@@ -1,0 +1,35 @@
+"""Warp kernels, one module per physics (common structs, walls, neighbours, probes, bonds, forces, integration),
+each launcher beside its kernel.
+
+Layout (see docs/architecture.md):
+
+* particle-particle contacts use a *full* per-particle neighbour list with a
+  skin (capacity ``K`` slots per particle).  Each particle gathers the forces
+  of all its neighbours, so no atomics are needed and the result is
+  deterministic; the pair's tangential history is kept in both slots, and the
+  two copies evolve as exact negatives of each other.
+* bonds are a flat list (each bond once); ``bond_kernel`` updates bond state
+  and writes the bond's force and the torques on its two ends, which the
+  particles then gather through a CSR index.
+* walls are triangle meshes (``wp.Mesh``) in their body frame; a wall's
+  prescribed translation is applied by querying at ``x - offset``.
+"""
+from .bonds import bond_kernel, bonded_pair, launch_bonds
+from .common import (MOTION_FIXED, MOTION_SINE, MOTION_VELOCITY, BondList, NeighborList, Particles, Probes, Walls,
+                     launch, nbr_slot)
+from .forces import force_kernel, launch_forces
+from .integrate import advance_time_kernel, integrate_kernel, kahan_add, launch_integrate
+from .neighbors import build_neighbors_kernel, copy_list_kernel, rebuild_done_kernel
+from .probes import make_probes, probe_membership_kernel
+from .walls import closest_point_triangle64, wall_kinematics_kernel, wall_mask_kernel
+
+from . import bonds, common, forces, integrate, neighbors, probes, walls  # noqa: E402
+
+MODULES = (common, walls, neighbors, probes, bonds, forces, integrate)
+"""The Warp modules of the step, in load order (solver.load_kernels)."""
+
+__all__ = ["MODULES", "MOTION_FIXED", "MOTION_SINE", "MOTION_VELOCITY", "BondList", "NeighborList", "Particles",
+           "Probes", "Walls", "advance_time_kernel", "bond_kernel", "bonded_pair", "build_neighbors_kernel",
+           "closest_point_triangle64", "copy_list_kernel", "force_kernel", "integrate_kernel", "kahan_add", "launch",
+           "launch_bonds", "launch_forces", "launch_integrate", "make_probes", "nbr_slot", "probe_membership_kernel",
+           "rebuild_done_kernel", "wall_kinematics_kernel", "wall_mask_kernel"]

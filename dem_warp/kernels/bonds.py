@@ -1,0 +1,113 @@
+"""Bonds: the bond kernel (state, force and torques of each bond, breakage) and its launcher."""
+import warp as wp
+
+from ..laws.bond import BondParams, bond_broken, bond_increment
+from .common import BondList, Probes, launch
+
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
+
+@wp.kernel
+def bond_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    omega: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    bonds: BondList,
+    params: BondParams,
+    dt: float,
+    direct: int,
+    f_out: wp.array(dtype=wp.vec3),
+    t_out: wp.array(dtype=wp.vec3),
+    load_out: wp.array(dtype=float),
+    probes: Probes,
+    n_items: int,
+    offset: int,
+    chunk: int,
+    halt: wp.array(dtype=int),
+    broken_slot: int,
+):
+    """Update each bond; write its force and end torques (direct = 0: the force
+    kernel gathers them), or add them to both particles (direct = 1: the CPU,
+    serial and so deterministic; the outputs were zeroed before)."""
+    tid = wp.tid()
+    if halt[0] != 0:
+        return
+    for b in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        if bonds.active[b] == 0:
+            continue
+        i = bonds.i[b]
+        j = bonds.j[b]
+        d = x[j] - x[i]
+        dist = wp.length(d)
+        n = d / dist
+        ri = radius[i]
+        rj = radius[j]
+        # bond point on the centre line, split in the ratio of the radii
+        li = dist * ri / (ri + rj)
+        lj = dist - li
+        v_rel = v[i] - v[j] + wp.cross(omega[i] * li + omega[j] * lj, n)
+        w_rel = omega[i] - omega[j]
+        fn, ft, mn, mt = bond_increment(bonds.fn[b], bonds.ft[b], bonds.mn[b], bonds.mt[b], n, v_rel, w_rel, dt, params)
+        if bond_broken(fn, ft, mn, mt, params):
+            bonds.active[b] = 0
+            wp.atomic_add(bonds.broken_count, broken_slot, 1)
+            fn = 0.0
+            ft = wp.vec3(0.0)
+            mn = 0.0
+            mt = wp.vec3(0.0)
+        bonds.fn[b] = fn
+        bonds.ft[b] = ft
+        bonds.mn[b] = mn
+        bonds.mt[b] = mt
+        f_i = -fn * n + ft
+        m_i = mn * n + mt
+        t_i = m_i + wp.cross(li * n, ft)
+        t_j = -m_i + wp.cross(lj * n, ft)
+        if direct != 0:
+            if bonds.active[b] != 0:
+                wp.atomic_add(f_out, i, f_i)
+                wp.atomic_add(f_out, j, -f_i)
+                wp.atomic_add(t_out, i, t_i)
+                wp.atomic_add(t_out, j, t_j)
+                lf = wp.length(f_i)
+                wp.atomic_add(load_out, i, lf)
+                wp.atomic_add(load_out, j, lf)
+                if probes.count > 0:
+                    pi = probes.particle_probe[i]
+                    if pi >= 0:
+                        wp.atomic_add(probes.moment_impulse, pi, wp.outer(li * n, f_i) * dt)
+                    pj = probes.particle_probe[j]
+                    if pj >= 0:
+                        wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, f_i) * dt)
+        else:
+            bonds.force_i[b] = f_i
+            bonds.torque_i[b] = t_i
+            bonds.torque_j[b] = t_j
+
+
+# --------------------------------------------------------------------------- forces
+
+
+@wp.func
+def bonded_pair(bonds: BondList, i: int, j: int):
+    """1 when particles i and j share an intact bond (a scan of i's CSR bond entries)."""
+    found = int(0)
+    for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
+        code = bonds.particle_entry[e]
+        b = code / 2
+        partner = bonds.j[b]
+        if code % 2 == 1:
+            partner = bonds.i[b]
+        if partner == j and bonds.active[b] != 0:
+            found = 1
+    return found
+
+
+def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim, start=0, end=None, broken_slot=0):
+    """bond_kernel over the bonds [start, end) of ``bonds`` (Bonds; default all): forces into
+    state.f/torque/load when ``direct``; a bond that breaks counts into bonds.data.broken_count[broken_slot]."""
+    launch(bond_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, radius=model.particles.radius,
+           bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, f_out=state.f, t_out=state.torque,
+           load_out=state.load, probes=probes, n_items=bonds.count if end is None else end, offset=start,
+           chunk=chunk, halt=halt, broken_slot=broken_slot)

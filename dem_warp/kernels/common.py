@@ -1,0 +1,132 @@
+"""Shared data of the step kernels: the structs they take (particles, walls, neighbour list, bonds, probes),
+the motion codes and the named-argument launcher."""
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
+MOTION_FIXED = wp.constant(0)
+MOTION_SINE = wp.constant(1)
+MOTION_VELOCITY = wp.constant(2)
+
+
+def launch(kernel, dim: int, device, **named):
+    """wp.launch with the kernel's arguments by name: every parameter must be given, none other; two
+    arguments of one type cannot be swapped unnoticed (as they can in a positional list)."""
+    names = [a.label for a in kernel.adj.args]
+    missing = [n for n in names if n not in named]
+    extra = [n for n in named if n not in names]
+    if missing or extra:
+        raise TypeError(f"{kernel.key}: missing arguments {missing}, unknown arguments {extra}")
+    wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device)
+
+
+@wp.struct
+class Particles:
+    radius: wp.array(dtype=float)
+    """Radius [m], shape [N]."""
+    mass: wp.array(dtype=float)
+    """Mass [kg], shape [N]."""
+    inv_mass: wp.array(dtype=float)
+    """1/mass [1/kg], shape [N]; 0 for kinematic (fixed) particles."""
+    inv_inertia: wp.array(dtype=float)
+    """1/(2/5 m R^2) [1/(kg m^2)], shape [N]; 0 for kinematic particles."""
+    material: wp.array(dtype=int)
+    """Material id, shape [N]."""
+
+
+@wp.struct
+class Walls:
+    count: int
+    mesh: wp.array(dtype=wp.uint64)
+    """wp.Mesh ids, shape [W]."""
+    material: wp.array(dtype=int)
+    """Material id, shape [W]."""
+    motion: wp.array(dtype=int)
+    """MOTION_* kind, shape [W]."""
+    motion_vector: wp.array(dtype=wp.vec3)
+    """Sine: amplitude vector A*dir [m]; velocity: velocity [m/s]; shape [W]."""
+    frequency: wp.array(dtype=float)
+    """Sine frequency f [Hz], shape [W]."""
+    phase: wp.array(dtype=float)
+    """Sine phase phi [rad], shape [W]."""
+    start_time: wp.array(dtype=float)
+    """Time the motion starts [s], shape [W]."""
+    offset: wp.array(dtype=wp.vec3)
+    """Current translation of the wall from its mesh frame [m], shape [W]."""
+    velocity: wp.array(dtype=wp.vec3)
+    """Current wall velocity [m/s], shape [W]."""
+    sense_normal: wp.array(dtype=wp.vec3)
+    """Outward normal of the sensing face (zero vector: none), shape [W]."""
+    force: wp.array(dtype=wp.vec3)
+    """Total force of the particles on the wall this step [N], shape [W]."""
+    torque: wp.array(dtype=wp.vec3)
+    """Total torque on the wall about its frame origin this step [N m], shape [W]."""
+    impulse: wp.array(dtype=wp.vec3)
+    """Integral of ``force`` since the last sample [N s], shape [W]."""
+    face_impulse: wp.array(dtype=float)
+    """Integral of the sensing face's normal force since the last sample [N s], shape [W]."""
+
+
+@wp.struct
+class NeighborList:
+    capacity: int
+    """Slots per particle K."""
+    stride_i: int
+    """Slot k of particle i is at i*stride_i + k*stride_k: (K, 1) particle-major (the CPU's, each
+    particle's slots together), (1, N) slot-major (CUDA: consecutive threads read consecutive words)."""
+    stride_k: int
+    count: wp.array(dtype=int)
+    """Neighbours of each particle, shape [N]."""
+    index: wp.array(dtype=int)
+    """Neighbour ids, shape [N*K] (see stride_i)."""
+    shear: wp.array(dtype=wp.vec3)
+    """Tangential displacement xi of each contact [m], shape [N*K]."""
+
+
+@wp.func
+def nbr_slot(nl: NeighborList, i: int, k: int):
+    return i * nl.stride_i + k * nl.stride_k
+
+
+@wp.struct
+class BondList:
+    count: int
+    i: wp.array(dtype=int)
+    """First particle of each bond, shape [B]."""
+    j: wp.array(dtype=int)
+    """Second particle of each bond, shape [B]."""
+    fn: wp.array(dtype=float)
+    """Normal bond force, compression positive [N], shape [B]."""
+    ft: wp.array(dtype=wp.vec3)
+    """Shear bond force on i [N], shape [B]."""
+    mn: wp.array(dtype=float)
+    """Twisting moment on i about n [N m], shape [B]."""
+    mt: wp.array(dtype=wp.vec3)
+    """Bending moment on i [N m], shape [B]."""
+    active: wp.array(dtype=int)
+    """1 while intact, 0 once broken, shape [B]."""
+    force_i: wp.array(dtype=wp.vec3)
+    """Total bond force on i this step [N], shape [B] (on j: -force_i)."""
+    torque_i: wp.array(dtype=wp.vec3)
+    """Bond torque on i this step [N m], shape [B]."""
+    torque_j: wp.array(dtype=wp.vec3)
+    """Bond torque on j this step [N m], shape [B]."""
+    particle_start: wp.array(dtype=int)
+    """CSR start of each particle's bond entries, shape [N+1]."""
+    particle_entry: wp.array(dtype=int)
+    """CSR entries 2*bond + side (side 0: particle is i, 1: particle is j), shape [2B]."""
+    broken_count: wp.array(dtype=int)
+    """Bonds broken so far, shape [1]."""
+
+
+@wp.struct
+class Probes:
+    count: int
+    center: wp.array(dtype=wp.vec3)
+    """Probe centres [m], shape [P]."""
+    radius: float
+    """Radius of the spherical measurement volume [m]."""
+    particle_probe: wp.array(dtype=int)
+    """Probe that holds each particle's centre (-1: none), shape [N]."""
+    moment_impulse: wp.array(dtype=wp.mat33)
+    """Integral over time of sum_p sum_c (lever n) (x) F [N m s], shape [P]."""

@@ -1,0 +1,106 @@
+"""Integration: symplectic Euler with compensated (Kahan) sums, and the device clock."""
+import warp as wp
+
+from .common import Particles, launch
+
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
+
+@wp.kernel
+def advance_time_kernel(time: wp.array(dtype=wp.float64), dt: float, halt: wp.array(dtype=int),
+                        steps: wp.array(dtype=int)):
+    if halt[0] != 0:
+        return
+    time[0] = time[0] + wp.float64(dt)
+    steps[0] = steps[0] + 1
+
+
+@wp.func
+def kahan_add(s: wp.vec3, c: wp.vec3, inc: wp.vec3):
+    """Compensated sum s + inc; c carries the low-order bits lost so far."""
+    y = inc - c
+    t = s + y
+    c_new = (t - s) - y
+    return t, c_new
+
+
+@wp.kernel
+def integrate_kernel(
+    x: wp.array(dtype=wp.vec3),
+    v: wp.array(dtype=wp.vec3),
+    omega: wp.array(dtype=wp.vec3),
+    x_comp: wp.array(dtype=wp.vec3),
+    v_comp: wp.array(dtype=wp.vec3),
+    f: wp.array(dtype=wp.vec3),
+    tq: wp.array(dtype=wp.vec3),
+    roll: wp.array(dtype=float),
+    particles: Particles,
+    damping: float,
+    dt: float,
+    x_ref: wp.array(dtype=wp.vec3),
+    half_skin_sq: float,
+    rebuild: wp.array(dtype=int),
+    n_items: int,
+    offset: int,
+    chunk: int,
+    halt: wp.array(dtype=int),
+):
+    """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt.
+
+    Position and velocity are float32 with Kahan-compensated updates: at
+    x ~ 1 m one float32 ulp is 6e-8 m, larger than v dt of a particle moving
+    at 1 mm/s with dt = 4e-5 s; without compensation such motion would be
+    lost (and small constant accelerations rounded with a bias).
+
+    ``damping`` is Cundall's local non-viscous damping (0 = off, as in EDEM);
+    it is only meant for quasi-static relaxation.
+    """
+    tid = wp.tid()
+    if halt[0] != 0:
+        return
+    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        im = particles.inv_mass[i]
+        vi = v[i]
+        if im > 0.0:
+            fi = f[i]
+            ti = tq[i]
+            wi = omega[i]
+            if damping > 0.0:
+                for c in range(3):
+                    fi[c] = fi[c] - damping * wp.abs(fi[c]) * wp.sign(vi[c])
+                    ti[c] = ti[c] - damping * wp.abs(ti[c]) * wp.sign(wi[c])
+            vi, vc = kahan_add(vi, v_comp[i], fi * (im * dt))
+            v_comp[i] = vc
+            ii = particles.inv_inertia[i]
+            w_new = wi + ti * (ii * dt)
+            # rolling friction: constant torque against omega_hat (the spin at the
+            # start of the step, or the trial spin when at rest); it can stop the
+            # spin within a step but never reverse it, so it also holds a ball at rest
+            m_r = roll[i]
+            axis = wi
+            if wp.length_sq(axis) == 0.0:
+                axis = w_new
+            wl = wp.length(axis)
+            if m_r > 0.0 and wl > 0.0:
+                axis = axis / wl
+                dw = m_r * ii * dt
+                comp = wp.dot(w_new, axis)
+                if comp > 0.0:
+                    w_new = w_new - wp.min(dw, comp) * axis
+            v[i] = vi
+            omega[i] = w_new
+        xi, xc = kahan_add(x[i], x_comp[i], vi * dt)
+        x[i] = xi
+        x_comp[i] = xc
+        if wp.length_sq(xi - x_ref[i]) > half_skin_sq:
+            rebuild[0] = 1
+
+
+def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim, start=0, end=None):
+    """integrate_kernel: one symplectic Euler step of the particles [start, end) (default all); flags a
+    rebuild past half the skin."""
+    launch(integrate_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, x_comp=state.x_comp,
+           v_comp=state.v_comp, f=state.f, tq=state.torque, roll=state.rolling, particles=model.particles,
+           damping=damping, dt=dt, x_ref=contacts.x_ref, half_skin_sq=(0.5 * contacts.skin) ** 2,
+           rebuild=contacts.rebuild_flag, n_items=model.particle_count if end is None else end, offset=start,
+           chunk=chunk, halt=halt)

@@ -1,0 +1,86 @@
+"""The neighbour list: its build from the cell grid (tangential history carried over) and copies."""
+import warp as wp
+
+from ..broadphase import GridData, cell_coords, cell_index
+from .common import NeighborList, nbr_slot
+
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
+
+@wp.kernel
+def rebuild_done_kernel(overflow: wp.array(dtype=int), halt: wp.array(dtype=int), rebuilds: wp.array(dtype=int)):
+    """In a captured graph: a build that overflowed halts the remaining steps
+    (every step kernel returns at once) so the host can grow the list; one
+    that did not is counted."""
+    if overflow[0] > 0:
+        halt[0] = 1
+    else:
+        rebuilds[0] = rebuilds[0] + 1
+
+
+@wp.kernel
+def copy_list_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=int), n_items: int, chunk: int):
+    """dst = src (same capacity), the used slots only; skipped after an overflow
+    so that dst keeps the history the next build matches against."""
+    tid = wp.tid()
+    if halt[0] != 0:
+        return
+    for i in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        c = src.count[i]
+        dst.count[i] = c
+        for k in range(c):
+            dst.index[nbr_slot(dst, i, k)] = src.index[nbr_slot(src, i, k)]
+            dst.shear[nbr_slot(dst, i, k)] = src.shear[nbr_slot(src, i, k)]
+
+
+# --------------------------------------------------------------------------- neighbour list
+
+
+@wp.kernel
+def build_neighbors_kernel(
+    grid: GridData,
+    x: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    query_radius: float,
+    skin: float,
+    nbr_old: NeighborList,
+    nbr_new: NeighborList,
+    overflow: wp.array(dtype=int),
+    x_ref: wp.array(dtype=wp.vec3),
+    half: int,
+    n_items: int,
+    chunk: int,
+):
+    """Neighbours within R_i + R_j + skin from the 27 cells around each particle
+    (broadphase.CellGrid, cell >= query_radius); particles taken in cell order."""
+    tid = wp.tid()
+    for t in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+        i = grid.sorted_ids[t]
+        xi = x[i]
+        ri = radius[i]
+        n_old = nbr_old.count[i]
+        count = int(0)
+        ci = cell_coords(grid, xi)
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    cell = cell_index(grid, ci[0] + dx, ci[1] + dy, ci[2] + dz)
+                    for s in range(grid.cell_start[cell], grid.cell_start[cell + 1]):
+                        j = grid.sorted_ids[s]
+                        if j != i and (half == 0 or j > i):
+                            d = wp.length(x[j] - xi)
+                            if d < ri + radius[j] + skin:
+                                if count < nbr_new.capacity:
+                                    slot = nbr_slot(nbr_new, i, count)
+                                    nbr_new.index[slot] = j
+                                    xi_t = wp.vec3(0.0)
+                                    for k in range(n_old):
+                                        if nbr_old.index[nbr_slot(nbr_old, i, k)] == j:
+                                            xi_t = nbr_old.shear[nbr_slot(nbr_old, i, k)]
+                                    nbr_new.shear[slot] = xi_t
+                                count += 1
+        if count > nbr_new.capacity:
+            wp.atomic_max(overflow, 0, count)
+            count = nbr_new.capacity
+        nbr_new.count[i] = count
+        x_ref[i] = xi

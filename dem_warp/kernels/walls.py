@@ -1,0 +1,91 @@
+"""Walls: prescribed kinematics, which walls a particle may touch, the float64 closest point on a triangle."""
+import warp as wp
+
+from .common import MOTION_SINE, MOTION_VELOCITY, Walls
+
+wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+
+
+@wp.kernel
+def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offset_ref: wp.array(dtype=wp.vec3),
+                           half_wall_skin: float, rebuild: wp.array(dtype=int), clear_forces: int):
+    """Offset and velocity of each wall at ``time``; with clear_forces, zero its force and torque for the
+    step about to run (0 in the rebuild after a step, which must leave that step's forces readable)."""
+    w = wp.tid()
+    t = float(time[0]) - walls.start_time[w]
+    kind = walls.motion[w]
+    off = wp.vec3(0.0)
+    vel = wp.vec3(0.0)
+    if t > 0.0:
+        if kind == MOTION_SINE:
+            om = 2.0 * wp.pi * walls.frequency[w]
+            ph = om * t + walls.phase[w]
+            off = walls.motion_vector[w] * (wp.sin(ph) - wp.sin(walls.phase[w]))
+            vel = walls.motion_vector[w] * (om * wp.cos(ph))
+        elif kind == MOTION_VELOCITY:
+            off = walls.motion_vector[w] * t
+            vel = walls.motion_vector[w]
+    walls.offset[w] = off
+    walls.velocity[w] = vel
+    # a wall that has moved more than half its skin since the last build
+    # invalidates the particles' wall-candidate masks
+    if wp.length(off - offset_ref[w]) > half_wall_skin:
+        rebuild[0] = 1
+    if clear_forces != 0:
+        walls.force[w] = wp.vec3(0.0)
+        walls.torque[w] = wp.vec3(0.0)
+
+
+@wp.kernel
+def wall_mask_kernel(
+    x: wp.array(dtype=wp.vec3),
+    radius: wp.array(dtype=float),
+    walls: Walls,
+    margin: float,
+    mask: wp.array(dtype=int),
+    offset_ref: wp.array(dtype=wp.vec3),
+):
+    """Bit w of mask[i] set when wall w lies within radius + margin of particle i."""
+    i = wp.tid()
+    bits = int(0)
+    for w in range(walls.count):
+        q = wp.mesh_query_point_no_sign(walls.mesh[w], x[i] - walls.offset[w], radius[i] + margin)
+        if q.result:
+            bits = bits | (1 << w)
+    mask[i] = bits
+    if i < walls.count:
+        offset_ref[i] = walls.offset[i]
+
+
+@wp.func
+def closest_point_triangle64(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d):
+    """Closest point to p on the triangle abc, in float64 (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    zero = wp.float64(0.0)
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = wp.dot(ab, ap)
+    d2 = wp.dot(ac, ap)
+    if d1 <= zero and d2 <= zero:
+        return a
+    bp = p - b
+    d3 = wp.dot(ab, bp)
+    d4 = wp.dot(ac, bp)
+    if d3 >= zero and d4 <= d3:
+        return b
+    vc = d1 * d4 - d3 * d2
+    if vc <= zero and d1 >= zero and d3 <= zero:
+        return a + ab * (d1 / (d1 - d3))
+    cp = p - c
+    d5 = wp.dot(ab, cp)
+    d6 = wp.dot(ac, cp)
+    if d6 >= zero and d5 <= d6:
+        return c
+    vb = d5 * d2 - d1 * d6
+    if vb <= zero and d2 >= zero and d6 <= zero:
+        return a + ac * (d2 / (d2 - d6))
+    va = d3 * d6 - d5 * d4
+    if va <= zero and (d4 - d3) >= zero and (d5 - d6) >= zero:
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))
+    denom = wp.float64(1.0) / (va + vb + vc)
+    return a + ab * (vb * denom) + ac * (vc * denom)
