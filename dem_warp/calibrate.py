@@ -11,6 +11,7 @@ The calibration file (TOML, paths relative to it)::
     out = "calibration"                  # log, best parameters, comparison table and figure
     overrides = ["time.duration=0.6"]    # applied to every trial (optional)
     cycles = 5                           # stable cycles of the peak pressure
+    sensor = "probes"                    # or "physical": the scene's sensor at each target distance, a run each
     [parameters."soil.bonds.normal_stiffness"]
     low = "2e8 N/m3"                     # bounds, in the key's unit or SI numbers
     high = "4e9 N/m3"
@@ -117,6 +118,9 @@ class Calibration:
     cycles: int = 5
     source: str = ""
     overrides: list = field(default_factory=list)
+    sensor: str = "probes"
+    """"probes" (virtual probes at the target distances, one run per condition) or "physical" (the scene's
+    sensor buried at each target distance, one run each)."""
 
     # ---------------------------------------------------------------- the runs of a trial
     def conditions(self) -> list:
@@ -132,13 +136,26 @@ class Calibration:
         folder = self.out / "trials" / trial_id(values)
         return self.scene.with_overrides(ov + [f"output.dir='{folder.resolve()}'", "output.snapshot_cycle=-1"])
 
+    def plan(self) -> list:
+        """The runs of a trial: (overrides, condition, sensor distance or None) each.  Probes: one run per
+        condition with probes at its target distances (0: the board face).  Physical sensor: one run per
+        condition and target distance > 0 with the sensor there (the board face recorded too)."""
+        out = []
+        for (a, f, h), dists in self.conditions():
+            cond = [f"board.amplitude={a!r}", f"board.frequency={f!r}", f"soil.depth={h!r}"]
+            if self.sensor == "probes":
+                out.append((cond + ["sensor.enabled=false", f"probes.distances={[float(d) for d in dists]!r}"],
+                            (a, f, h), None))
+            else:
+                for d in [d for d in dists if d > 0] or [None]:
+                    ov = cond + ["probes.distances=[0.0]"]
+                    ov += ["sensor.enabled=true", f"sensor.distance={float(d)!r}"] if d is not None else ["sensor.enabled=false"]
+                    out.append((ov, (a, f, h), d))
+        return out
+
     def trial_runs(self) -> list:
-        """Override lists of a trial's runs: one per condition, probes at the target distances."""
-        runs = []
-        for (a, f, h), dists in self.conditions():  # a probe distance 0 is the board face channel
-            runs.append([f"board.amplitude={a!r}", f"board.frequency={f!r}", f"soil.depth={h!r}",
-                         "sensor.enabled=false", f"probes.distances={[float(d) for d in dists]!r}"])
-        return runs
+        """Override lists of a trial's runs (plan)."""
+        return [ov for ov, _, _ in self.plan()]
 
     def simulated(self, cfg) -> list:
         """Simulated peak pressure [Pa] of each target from the trial's run files (NaN where missing)."""
@@ -147,17 +164,24 @@ class Calibration:
         from .analysis.core import peak_pressure
         from .output import default_output
         sim = {}
-        for ((a, f, h), _), ov in zip(self.conditions(), self.trial_runs()):
-            path = default_output(cfg.with_overrides(ov))
-            with xr.open_dataset(path) as ds:
+        for ov, (a, f, h), sensor_at in self.plan():
+            with xr.open_dataset(default_output(cfg.with_overrides(ov))) as ds:
                 pk = peak_pressure(ds.pressure, f, cycles=self.cycles).values
                 dist, kind = ds.distance.values, ds.kind.values
             for t in self.targets:
-                if t.condition != (a, f, h):
+                if t.condition != (a, f, h) or t.label in sim:
                     continue
-                want = "board" if t.distance == 0 else "probe"
+                if t.distance == 0:
+                    want = "board"
+                elif self.sensor == "probes":
+                    want = "probe"
+                elif sensor_at is not None and abs(sensor_at - t.distance) < 1e-12:
+                    want = "sensor"
+                else:
+                    continue
                 sel = [i for i in range(len(dist)) if kind[i] == want and abs(dist[i] - t.distance) < 1e-9]
-                sim[t.label] = float(pk[sel[0]]) if sel else float("nan")
+                if sel:
+                    sim[t.label] = float(pk[sel[0]])
         return [sim.get(t.label, float("nan")) for t in self.targets]
 
     def objective(self, sim) -> float:
@@ -272,7 +296,7 @@ def load_calibration(path, overrides=()) -> Calibration:
         raw = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ConfigError("calibration", str(path), f"a readable TOML file ({type(e).__name__}: {e})") from None
-    known = {"scene", "targets", "budget", "method", "out", "overrides", "cycles", "parameters", "objective"}
+    known = {"scene", "targets", "budget", "method", "out", "overrides", "cycles", "parameters", "objective", "sensor"}
     for k in raw:
         if k not in known:
             raise ConfigError(f"{path.name}: {k}", raw[k], f"unknown key; known: {sorted(known)}")
@@ -290,6 +314,9 @@ def load_calibration(path, overrides=()) -> Calibration:
     budget = raw.get("budget", 20)
     if not isinstance(budget, int) or isinstance(budget, bool) or budget < 1:
         raise ConfigError(f"{path.name}: budget", budget, "a positive number of trials")
+    sensor = raw.get("sensor", "probes")
+    if sensor not in ("probes", "physical"):
+        raise ConfigError(f"{path.name}: sensor", sensor, '"probes" (virtual probes) or "physical" (the scene\'s sensor)')
     cycles = raw.get("cycles", 5)
     if not isinstance(cycles, int) or cycles < 1:
         raise ConfigError(f"{path.name}: cycles", cycles, "a positive number of cycles")
@@ -316,7 +343,7 @@ def load_calibration(path, overrides=()) -> Calibration:
         params.append(Parameter(key, lo, hi, scale, x0))
     targets = load_targets(base / raw["targets"], cfg)
     out = base / raw.get("out", "calibration")
-    cal = Calibration(cfg, params, targets, budget, method, out, cycles, str(path), ov)
+    cal = Calibration(cfg, params, targets, budget, method, out, cycles, str(path), ov, sensor)
     check_corners(cal, path.name)
     return cal
 
@@ -345,13 +372,14 @@ def check_corners(cal: Calibration, name="calibration"):
 
 class TrialLog:
     """``trials.csv``: one row per finished trial (its parameter values as exact floats, the objective, each
-    target's simulated value, wall time, status); read back on start so no trial is run twice."""
+    target's simulated value and relative error, wall time, status); read back on start so no trial is run twice."""
 
     def __init__(self, path, cal: Calibration):
         self.path = Path(path)
         self.cal = cal
         self.columns = (["trial", "objective"] + [f"param:{p.key}" for p in cal.parameters]
-                        + [f"sim:{t.label}" for t in cal.targets] + ["wall_s", "status"])
+                        + [f"sim:{t.label}" for t in cal.targets] + [f"err:{t.label}" for t in cal.targets]
+                        + ["wall_s", "status"])
         self.rows = []
         if self.path.exists():
             with open(self.path, newline="") as fh:
@@ -377,6 +405,7 @@ class TrialLog:
                "status": status}
         row.update({f"param:{p.key}": repr(float(v)) for p, v in zip(self.cal.parameters, values)})
         row.update({f"sim:{t.label}": repr(float(s)) for t, s in zip(self.cal.targets, sim)})
+        row.update({f"err:{t.label}": f"{(s - t.measured) / t.measured:.6g}" for t, s in zip(self.cal.targets, sim)})
         self.rows.append(row)
         new = not self.path.exists()
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -68,6 +68,8 @@ def test_objective_is_the_weighted_rms_relative_error(tmp_path):
     (CAL.replace("budget = 6", "budget = 0"), TARGETS, "budget"),
     (CAL.replace("budget = 6", 'budget = 6\nmethod = "newton"'), TARGETS, "method"),
     (CAL + "colour = 1\n", TARGETS, "colour"),
+    (CAL.replace("budget = 6", 'budget = 6\nsensor = "gauge"'), TARGETS, "sensor"),
+    (CAL.replace("budget = 6", 'budget = 6\ncolour = "blue"'), TARGETS, "colour"),
     (CAL, TARGETS.replace("measured_kPa", "measured_psi"), "column"),
     (CAL, "frequency_Hz,distance_mm\n11,30\n", "columns"),
     (CAL, TARGETS.replace("11,5,100,5.0,", "11,5,100,x,"), "line 3"),
@@ -181,3 +183,31 @@ def test_interaction_override_either_order_and_unknown_pair():
     assert got[("soil", "steel")] == (0.5, 0.09) and got[("soil", "soil")] == (0.42, 0.2)
     with pytest.raises(ConfigError, match="pairs: .*soil/plastic"):
         load_scene(QUICKSTART, ["interactions.soil/wood.static_friction=0.5"])
+
+
+def test_physical_sensor_trials_read_the_sensor_at_each_target_distance(tmp_path):
+    """sensor = "physical": one run per target distance > 0 with the sensor buried there (the board face in
+    each), and each target's simulated value is that run's sensor (or board-face) peak -- the same number
+    analysis.peak_pressure gives from the run file."""
+    import xarray as xr
+
+    from dem_warp.analysis.core import peak_pressure
+    from dem_warp.calibrate import load_calibration
+    from dem_warp.output import default_output
+    from dem_warp.sweep import run_sweep
+    from scenes import TINY
+    ov = TINY + [f"output.dir='{tmp_path}/runs'", f"output.prepared_dir='{tmp_path}/prepared'", "time.duration=0.1"]
+    (tmp_path / "targets.csv").write_text("frequency_Hz,distance_mm,measured_kPa\n30,0,10\n30,40,5\n")
+    (tmp_path / "cal.toml").write_text(
+        f'scene = "{QUICKSTART}"\ntargets = "targets.csv"\nsensor = "physical"\ncycles = 2\nout = "cal"\n'
+        f'overrides = {ov!r}\n[parameters."materials.soil.shear_modulus"]\nlow = "8 MPa"\nhigh = "12 MPa"\n')
+    cal = load_calibration(tmp_path / "cal.toml")
+    (run,) = cal.trial_runs()
+    assert "sensor.enabled=true" in run and "sensor.distance=0.04" in run and "probes.distances=[0.0]" in run
+    cfg = cal.trial_scene([9.6e6])
+    run_sweep(cfg, "cpu", runs=cal.trial_runs(), progress=False, log=lambda m: None)
+    sim = cal.simulated(cfg)
+    with xr.open_dataset(default_output(cfg.with_overrides(run))) as ds:
+        assert list(ds.kind.values) == ["board", "sensor"]
+        pk = peak_pressure(ds.pressure, 30.0, cycles=2).values
+    assert sim == [float(pk[0]), float(pk[1])]
