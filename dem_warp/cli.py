@@ -169,7 +169,8 @@ def _dispatch(a):
             from .cluster import run_sweep_distributed
             dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None))  # a name: workers resolve it
             rep = run_sweep_distributed(cfg, dev, workers=a.workers, scheduler=a.scheduler, factors=a.factors,
-                                        distances=a.distances, resume=True, runs=runs, threads=a.threads)
+                                        distances=a.distances, resume=True, runs=runs, threads=a.threads,
+                                        progress=False if a.no_progress else None)
             if a.report:
                 _sweep_report(rep.written + rep.skipped, a.report)
             return min(len(rep.failed), 100)

@@ -103,6 +103,14 @@ def _local_cluster(workers, device):
                         silence_logs=logging.WARNING)
 
 
+def _bar(total, enabled):
+    """A tqdm bar over the sweep's runs (None when not enabled)."""
+    if not enabled:
+        return None
+    from tqdm.auto import tqdm
+    return tqdm(total=total, desc="sweep", unit="run", dynamic_ncols=True, file=sys.stderr)
+
+
 def _running(client) -> int:
     """Tasks the workers are processing now (prepares and runs)."""
     try:
@@ -122,6 +130,7 @@ class Cluster:
         except ImportError:
             raise ConfigError("--workers", workers or scheduler,
                               "dask.distributed: pip install 'dem_warp[cluster]'") from None
+        self._log_to_stderr = log is None
         self.log = log or (lambda m: print(m, file=sys.stderr, flush=True))
         self.device = "cuda:0" if workers == "gpu" else device  # each worker sees its own card as cuda:0
         self.cluster = None
@@ -147,10 +156,12 @@ class Cluster:
     def __exit__(self, *exc):
         self.close()
 
-    def sweep(self, cfg, runs, *, resume=True, threads=None, quiet=False) -> SweepReport:
+    def sweep(self, cfg, runs, *, resume=True, threads=None, quiet=False, progress=None) -> SweepReport:
         """The runs (override lists on ``cfg``) as tasks: one prepare per 0-moment state, one run each after
-        it; complete outputs skipped.  ``quiet``: no per-run log lines (a calibration logs its trials)."""
-        from distributed import as_completed
+        it; complete outputs skipped.  ``quiet``: no per-run log lines (a calibration logs its trials);
+        ``progress``: a live bar of runs done, running and failed (default: when stderr is a terminal; the
+        per-run log lines are printed either way)."""
+        from distributed import wait
 
         from .factory import prepared_path
         from .output import default_output, is_complete, run_name
@@ -180,33 +191,51 @@ class Cluster:
             futures[f] = (run_name(c), c, out)
         t0 = time.perf_counter()
         done = 0
-        for f in as_completed(list(futures)):
-            name, c, out = futures[f]
-            try:
-                path, resumed = f.result()
-                report.written.append(path)
-                if resumed:
-                    report.resumed.append(name)
-                    log(f"sweep: {name} resumed from its checkpoint")
-                done += 1
-                elapsed = time.perf_counter() - t0
-                eta = elapsed / done * (len(futures) - done - len(report.failed))
-                log(f"sweep: {done}/{len(futures)} done, {_running(client)} running, {len(report.failed)} failed -- "
-                    f"wrote {out} ({format_duration(elapsed)} elapsed, ~{format_duration(eta)} left)")
-            except Exception as e:  # noqa: BLE001 -- every run's failure is reported, the others go on
-                line = (f"A = {c.board.amplitude * 1000:g} mm, f = {c.board.frequency:g} Hz, H_s = "
-                        f"{c.soil.depth * 1000:g} mm: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
-                report.failed[name] = line
-                log(f"sweep: FAILED {name} ({line})")
+        bar = _bar(len(futures), enabled=(progress if progress is not None else sys.stderr.isatty()) and not quiet)
+        if bar is not None and self._log_to_stderr:
+            log = bar.write  # the per-run lines above the bar, not through it
+        pending = set(futures)
+        while pending:
+            try:  # wake every 2 s to refresh the running count on the bar
+                finished, pending = wait(list(pending), timeout=2.0, return_when="FIRST_COMPLETED")
+                pending = set(pending)
+            except TimeoutError:
+                finished = []
+            for f in finished:
+                name, c, out = futures[f]
+                try:
+                    path, resumed = f.result()
+                    report.written.append(path)
+                    if resumed:
+                        report.resumed.append(name)
+                        log(f"sweep: {name} resumed from its checkpoint")
+                    done += 1
+                    elapsed = time.perf_counter() - t0
+                    eta = elapsed / done * (len(futures) - done - len(report.failed))
+                    log(f"sweep: {done}/{len(futures)} done, {_running(client)} running, {len(report.failed)} failed -- "
+                        f"wrote {out} ({format_duration(elapsed)} elapsed, ~{format_duration(eta)} left)")
+                except Exception as e:  # noqa: BLE001 -- every run's failure is reported, the others go on
+                    line = (f"A = {c.board.amplitude * 1000:g} mm, f = {c.board.frequency:g} Hz, H_s = "
+                            f"{c.soil.depth * 1000:g} mm: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+                    report.failed[name] = line
+                    log(f"sweep: FAILED {name} ({line})")
+                if bar is not None:
+                    bar.update(1)
+            if bar is not None:
+                bar.set_postfix(ordered_dict={"running": _running(client), "failed": len(report.failed)})
+        if bar is not None:
+            bar.close()
+            log = self.log if not quiet else log
         if report.failed:
             log(f"sweep: {len(report.failed)} of {len(futures)} runs failed: {sorted(report.failed)}")
         return report
 
 
 def run_sweep_distributed(cfg, device, *, workers=None, scheduler=None, factors=("amplitude", "frequency", "depth"),
-                          distances=False, resume=True, log=None, runs=None, threads=None) -> SweepReport:
-    """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran)."""
+                          distances=False, resume=True, log=None, runs=None, threads=None, progress=None) -> SweepReport:
+    """Run the design on dask.distributed; returns a SweepReport (``failed`` empty when all ran).
+    ``progress``: the live bar (default: on a terminal)."""
     from .sweep import design_runs
     runs = design_runs(cfg, factors, distances) if runs is None else runs
     with Cluster(device, workers=workers, scheduler=scheduler, log=log) as cl:
-        return cl.sweep(cfg, runs, resume=resume, threads=threads)
+        return cl.sweep(cfg, runs, resume=resume, threads=threads, progress=progress)

@@ -21,7 +21,7 @@ def _same_files(a, b):
     assert ja == jb
 
 
-def test_two_workers_run_a_design_bit_identical_to_a_sequential_sweep(tiny_prepared, tmp_path):
+def test_two_workers_run_a_design_bit_identical_to_a_sequential_sweep(tiny_prepared, tmp_path, capsys):
     """A 4-run design (3 amplitudes, one more frequency) on a local cluster of 2 worker processes writes
     the same files, bit for bit on the CPU, as the sequential sweep; a second distributed sweep skips them."""
     from dem_warp.cluster import run_sweep_distributed
@@ -36,8 +36,10 @@ def test_two_workers_run_a_design_bit_identical_to_a_sequential_sweep(tiny_prepa
     assert len(design_runs(seq, factors)) == 4
     outs = run_sweep(seq, "cpu", factors=factors, log=lambda m: None, progress=False)
     msgs = []
-    rep = run_sweep_distributed(par, "cpu", workers=2, factors=factors, log=msgs.append)
+    rep = run_sweep_distributed(par, "cpu", workers=2, factors=factors, log=msgs.append, progress=True)
     assert not rep.failed and len(rep.written) == 4 and not rep.skipped
+    bar = capsys.readouterr().err  # the live bar (forced on: stderr is no terminal here), runs done of 4
+    assert "sweep: 100%" in bar and "4/4" in bar and "running=0, failed=0" in bar
     assert any("2 workers" in m for m in msgs)
     done = [m for m in msgs if " done, " in m]
     assert len(done) == 4 and "4/4 done" in done[-1] and " running, 0 failed" in done[-1]
