@@ -25,7 +25,7 @@ from dem_warp import geometry
 R = 0.004
 
 
-def build(n, device, bonds, graph=None, slot_major=None, threads=None):
+def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice"):
     side = int(round(n ** (1 / 3)))
     nx, ny = side, side
     nz = int(np.ceil(n / (nx * ny)))
@@ -33,6 +33,8 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None):
     g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
     # z-fastest ordering in memory is spatially coherent
     x = (g * s + R).astype(np.float64)[:n]
+    if order == "random":  # the same bed, particles numbered at random: every gather out of spatial order
+        x = x[np.random.default_rng(0).permutation(len(x))]
     b = dw.ModelBuilder()
     b.add_material(dw.Material("soil", 2600.0, 9.6e6, 0.27))
     b.add_material(dw.Material("plastic", 1000.0, 1e8, 0.4))
@@ -55,12 +57,12 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None):
     return model, state, solver, contacts, bl
 
 
-def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None):
+def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice"):
     """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
 
     Each block is one ``Solver.advance`` call: with graphs, one captured graph
     of ``steps`` steps (captured in the warm-up), replayed."""
-    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads)
+    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order)
     solver.advance(state, contacts, bl, warmup)
     solver.advance(state, contacts, bl, steps)  # captures the block's graph
     wp.synchronize_device(device)
@@ -92,19 +94,24 @@ def main(argv=None):
                     help="neighbour-slot storage order (auto: the device's default, slot-major on CUDA)")
     ap.add_argument("--threads", type=int, nargs="+", default=[0],
                     help="CPU threads of a step (Solver(threads=N), 8 slices, full list; 0: the default serial step)")
+    ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
+                    help="particle numbering: lattice (z fastest, spatially coherent) or random (the same bed, "
+                         "numbered at random: what a bed that has moved looks like to the gathers)")
     a = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device(a.device)
     name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
-    print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}")
+    print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}"
+          + ("  (* random particle order)" if a.order != "lattice" else ""))
     graphs = {"auto": [None], "on": [True], "off": [False], "both": [False, True]}[a.graph]
     layouts = {"auto": [None], "slot": [True], "particle": [False], "both": [False, True]}[a.layout]
     print(f"{'mode':<10} {'threads':>7} {'graph':>5} {'slots':>8} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
     for n in a.n:
         for mode in a.modes:
-            for graph, sm, th in [(g, l, t) for g in graphs for l in layouts for t in a.threads]:
-                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None)
-                print(f"{mode:<10} {th or '-':>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
+            orders = ["lattice", "random"] if a.order == "both" else [a.order]
+            for graph, sm, th, od in [(g, l, t, o) for g in graphs for l in layouts for t in a.threads for o in orders]:
+                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od)
+                print(f"{mode + ('*' if od == 'random' else ''):<10} {th or '-':>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
                       f"{r['steps']:>6} {r['seconds']:>9.3f} {r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
 
 
