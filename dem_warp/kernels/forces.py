@@ -11,6 +11,160 @@ from .walls import closest_point_triangle64
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
 
+@wp.func
+def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int, x: wp.array(dtype=wp.vec3),
+                  v: wp.array(dtype=wp.vec3), omega: wp.array(dtype=wp.vec3), particles: Particles,
+                  pairs: wp.array(dtype=PairParams), material_count: int, nbr: NeighborList, bonds: BondList,
+                  contact_bonded: int, probes: Probes, probe: int, dt: float, f_out: wp.array(dtype=wp.vec3),
+                  t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
+                  half: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
+    """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
+    order as a single loop, so the bits do not change); with half = 1 the reactions go to j by atomics."""
+    f = f_in
+    tq = tq_in
+    roll = roll_in
+    load = load_in
+    sig = sig_in
+    for k in range(nbr.count[i]):
+        slot = nbr_slot(nbr, i, k)
+        j = nbr.index[slot]
+        d = x[j] - xi
+        dist = wp.length(d)
+        rj = particles.radius[j]
+        delta = ri + rj - dist
+        overlap = delta > 0.0 and dist > 0.0
+        if overlap and contact_bonded == 0:
+            if bonded_pair(bonds, i, j) != 0:
+                overlap = False  # the intact bond alone acts (history starts afresh when it breaks)
+        if overlap:
+            n = d / dist
+            pp = pairs[mat_i * material_count + particles.material[j]]
+            r_star = ri * rj / (ri + rj)
+            mj = particles.mass[j]
+            m_star = mi * mj / (mi + mj)
+            if particles.inv_mass[j] == 0.0:
+                m_star = mi
+            if particles.inv_mass[i] == 0.0:
+                m_star = mj
+            li = ri - 0.5 * delta
+            lj = rj - 0.5 * delta
+            v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
+            fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, nbr.shear[slot], dt, pp, r_star, m_star)
+            nbr.shear[slot] = xi_t
+            f += fc
+            load += wp.length(fc)
+            tq += wp.cross(li * n, ft)
+            roll += rolling_torque_magnitude(pp.mu_r, fp, li)
+            if probe >= 0:
+                sig += wp.outer(li * n, fc)
+            if half != 0:
+                wp.atomic_add(f_out, j, -fc)
+                wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
+                wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
+                wp.atomic_add(load_out, j, wp.length(fc))
+                if probes.count > 0:
+                    pj = probes.particle_probe[j]
+                    if pj >= 0:
+                        wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, fc) * dt)
+        else:
+            nbr.shear[slot] = wp.vec3(0.0)
+
+    return f, tq, roll, load, sig
+
+
+@wp.func
+def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int,
+                  x_comp: wp.array(dtype=wp.vec3), pairs: wp.array(dtype=PairParams), material_count: int, walls: Walls,
+                  wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int, dt: float,
+                  f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
+    """Particle i's contacts with the walls (one per wall: the closest point of its mesh, the overlap in
+    float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls."""
+    f = f_in
+    tq = tq_in
+    roll = roll_in
+    load = load_in
+    sig = sig_in
+    bits = wall_mask[i]
+    for w in range(walls.count):
+        hslot = i * walls.count + w
+        p_local = xi - walls.offset[w]
+        touching = int(0)
+        if (bits >> w) & 1 != 0:
+            # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
+            # ulp); the distance to it in float64 from the compensated position x - x_comp, so the overlap's
+            # error is relative to the particle, not to the coordinates (a 10 um sphere on a plate at
+            # z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
+            q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
+            if q.result:
+                mesh = wp.mesh_get(walls.mesh[w])
+                p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
+                c64 = closest_point_triangle64(p64, wp.vec3d(mesh.points[mesh.indices[3 * q.face]]),
+                                               wp.vec3d(mesh.points[mesh.indices[3 * q.face + 1]]),
+                                               wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
+                d64 = c64 - p64
+                dist64 = wp.length(d64)
+                c = wp.vec3(c64)
+                dist = float(dist64)
+                delta = float(wp.float64(ri) - dist64)
+                if delta > 0.0 and dist > 0.0:
+                    touching = 1
+                    n = wp.vec3(d64 / dist64)
+                    pp = pairs[mat_i * material_count + walls.material[w]]
+                    v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
+                    fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
+                    wall_shear[hslot] = xi_t
+                    f += fc
+                    load += wp.length(fc)
+                    tq += wp.cross(dist * n, ft)
+                    roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
+                    if probe >= 0:
+                        sig += wp.outer(dist * n, fc)
+                    # reaction on the wall, torque about its (moving) frame origin
+                    wp.atomic_add(walls.force, w, -fc)
+                    wp.atomic_add(walls.torque, w, wp.cross(c, -fc))
+                    wp.atomic_add(walls.impulse, w, -fc * dt)
+                    sn = walls.sense_normal[w]
+                    if wp.length_sq(sn) > 0.0:
+                        # contact on the sensing face: particle lies outside it along sn
+                        if wp.dot(-n, sn) > 0.7071:
+                            wp.atomic_add(walls.face_impulse, w, wp.dot(fc, sn) * dt)
+        if touching == 0:
+            wall_shear[hslot] = wp.vec3(0.0)
+
+    return f, tq, roll, load, sig
+
+
+@wp.func
+def bond_forces(i: int, xi: wp.vec3, ri: float, x: wp.array(dtype=wp.vec3), particles: Particles, bonds: BondList,
+                probe: int, f_in: wp.vec3, tq_in: wp.vec3, load_in: float, sig_in: wp.mat33):
+    """Particle i's share of its intact bonds' forces and torques (gathered through the CSR index), added to
+    the sums passed in."""
+    f = f_in
+    tq = tq_in
+    load = load_in
+    sig = sig_in
+    for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
+        code = bonds.particle_entry[e]
+        b = code / 2
+        if bonds.active[b] != 0:
+            fb = bonds.force_i[b]
+            load += wp.length(fb)
+            if code % 2 == 0:
+                f += fb
+                tq += bonds.torque_i[b]
+                if probe >= 0:
+                    j = bonds.j[b]
+                    sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), fb)
+            else:
+                f -= fb
+                tq += bonds.torque_j[b]
+                if probe >= 0:
+                    j = bonds.i[b]
+                    sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), -fb)
+
+    return f, tq, load, sig
+
+
 @wp.kernel
 def force_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -68,119 +222,14 @@ def force_kernel(
         sig = wp.mat33(0.0)
         load = float(0.0)
 
-        # ---------------- particle-particle (full list, gather)
-        for k in range(nbr.count[i]):
-            slot = nbr_slot(nbr, i, k)
-            j = nbr.index[slot]
-            d = x[j] - xi
-            dist = wp.length(d)
-            rj = particles.radius[j]
-            delta = ri + rj - dist
-            overlap = delta > 0.0 and dist > 0.0
-            if overlap and contact_bonded == 0:
-                if bonded_pair(bonds, i, j) != 0:
-                    overlap = False  # the intact bond alone acts (history starts afresh when it breaks)
-            if overlap:
-                n = d / dist
-                pp = pairs[mat_i * material_count + particles.material[j]]
-                r_star = ri * rj / (ri + rj)
-                mj = particles.mass[j]
-                m_star = mi * mj / (mi + mj)
-                if particles.inv_mass[j] == 0.0:
-                    m_star = mi
-                if particles.inv_mass[i] == 0.0:
-                    m_star = mj
-                li = ri - 0.5 * delta
-                lj = rj - 0.5 * delta
-                v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
-                fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, nbr.shear[slot], dt, pp, r_star, m_star)
-                nbr.shear[slot] = xi_t
-                f += fc
-                load += wp.length(fc)
-                tq += wp.cross(li * n, ft)
-                roll += rolling_torque_magnitude(pp.mu_r, fp, li)
-                if probe >= 0:
-                    sig += wp.outer(li * n, fc)
-                if half != 0:
-                    wp.atomic_add(f_out, j, -fc)
-                    wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
-                    wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
-                    wp.atomic_add(load_out, j, wp.length(fc))
-                    if probes.count > 0:
-                        pj = probes.particle_probe[j]
-                        if pj >= 0:
-                            wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, fc) * dt)
-            else:
-                nbr.shear[slot] = wp.vec3(0.0)
-
-        # ---------------- walls (triangle meshes, one contact per wall)
-        bits = wall_mask[i]
-        for w in range(walls.count):
-            hslot = i * walls.count + w
-            p_local = xi - walls.offset[w]
-            touching = int(0)
-            if (bits >> w) & 1 != 0:
-                # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
-                # ulp); the distance to it in float64 from the compensated position x - x_comp, so the overlap's
-                # error is relative to the particle, not to the coordinates (a 10 um sphere on a plate at
-                # z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
-                q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
-                if q.result:
-                    mesh = wp.mesh_get(walls.mesh[w])
-                    p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
-                    c64 = closest_point_triangle64(p64, wp.vec3d(mesh.points[mesh.indices[3 * q.face]]),
-                                                   wp.vec3d(mesh.points[mesh.indices[3 * q.face + 1]]),
-                                                   wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
-                    d64 = c64 - p64
-                    dist64 = wp.length(d64)
-                    c = wp.vec3(c64)
-                    dist = float(dist64)
-                    delta = float(wp.float64(ri) - dist64)
-                    if delta > 0.0 and dist > 0.0:
-                        touching = 1
-                        n = wp.vec3(d64 / dist64)
-                        pp = pairs[mat_i * material_count + walls.material[w]]
-                        v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
-                        fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
-                        wall_shear[hslot] = xi_t
-                        f += fc
-                        load += wp.length(fc)
-                        tq += wp.cross(dist * n, ft)
-                        roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
-                        if probe >= 0:
-                            sig += wp.outer(dist * n, fc)
-                        # reaction on the wall, torque about its (moving) frame origin
-                        wp.atomic_add(walls.force, w, -fc)
-                        wp.atomic_add(walls.torque, w, wp.cross(c, -fc))
-                        wp.atomic_add(walls.impulse, w, -fc * dt)
-                        sn = walls.sense_normal[w]
-                        if wp.length_sq(sn) > 0.0:
-                            # contact on the sensing face: particle lies outside it along sn
-                            if wp.dot(-n, sn) > 0.7071:
-                                wp.atomic_add(walls.face_impulse, w, wp.dot(fc, sn) * dt)
-            if touching == 0:
-                wall_shear[hslot] = wp.vec3(0.0)
-
-        # ---------------- bonds (gather through the CSR index)
+        # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
+        f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
+                                               material_count, nbr, bonds, contact_bonded, probes, probe, dt, f_out,
+                                               t_out, roll_out, load_out, half, f, tq, roll, load, sig)
+        f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
+                                               wall_shear, wall_mask, probe, dt, f, tq, roll, load, sig)
         if use_bonds != 0:
-            for e in range(bonds.particle_start[i], bonds.particle_start[i + 1]):
-                code = bonds.particle_entry[e]
-                b = code / 2
-                if bonds.active[b] != 0:
-                    fb = bonds.force_i[b]
-                    load += wp.length(fb)
-                    if code % 2 == 0:
-                        f += fb
-                        tq += bonds.torque_i[b]
-                        if probe >= 0:
-                            j = bonds.j[b]
-                            sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), fb)
-                    else:
-                        f -= fb
-                        tq += bonds.torque_j[b]
-                        if probe >= 0:
-                            j = bonds.i[b]
-                            sig += wp.outer((x[j] - xi) * (ri / (ri + particles.radius[j])), -fb)
+            f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, f, tq, load, sig)
 
         if probe >= 0:
             wp.atomic_add(probes.moment_impulse, probe, sig * dt)
