@@ -17,6 +17,7 @@ what is missing.
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import sys
@@ -186,8 +187,10 @@ class Cluster:
             if p not in preps:  # one task per 0-moment state, whatever the number of its runs
                 preps[p] = client.submit(_prepare_task, raw, cfg.source, ov, device, threads,
                                          key=f"prepare-{os.path.basename(p)}", pure=False)
-            f = client.submit(_run_task, raw, cfg.source, ov, device, resume, preps[p], threads, key=f"run-{run_name(c)}",
-                              pure=False)
+            # the key names the output file, not only the run: two sweeps writing the same run name to different
+            # folders (a calibration's trials) must not share a task -- dask returns a live key's old result
+            key = f"run-{run_name(c)}-{hashlib.sha256(str(out.resolve()).encode()).hexdigest()[:10]}"
+            f = client.submit(_run_task, raw, cfg.source, ov, device, resume, preps[p], threads, key=key, pure=False)
             futures[f] = (run_name(c), c, out)
         t0 = time.perf_counter()
         done = 0

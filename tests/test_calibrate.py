@@ -161,6 +161,9 @@ def test_calibration_recovers_the_shear_modulus_behind_its_targets_and_resumes_f
     cal_file.write_text(text.replace("BUDGET", "10"))
     res = calibrate(load_calibration(cal_file), "cpu", workers=2, log=msgs.append)
     assert (res.trials, res.ran) == (10, 6)  # the first 4 came from the log
+    import csv
+    with open(tmp_path / "cal" / "trials.csv") as fh:  # every trial ran its own runs (no task shared by key)
+        assert [r["status"] for r in csv.DictReader(fh)] == ["ok"] * 10
     assert (tmp_path / "cal" / "trials.csv").read_text().splitlines()[:5] == logged
     g = res.best["materials.soil.shear_modulus"]
     assert abs(g / G0 - 1) < 0.10, g
