@@ -165,7 +165,7 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     # the hash grid is only used inside rebuild(), which builds it afresh
     if solver.probes.count > 0:
         from . import kernels as K
-        wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[c.x_ref, solver.probes], device=d)
+        K.launch_probe_membership(c.x_ref, solver.probes, d)
     return c
 
 

@@ -133,15 +133,12 @@ class Contacts:
         finds more neighbours than the capacity grows it (x1.25 of the most found) and builds again from the
         intact old list, so nothing is dropped.  Then the walls' masks and the probes' members."""
         m = self.model
-        d = m.device
         self.grid.build(state.x)
         while True:
             self.overflow.zero_()
             if self.spare.capacity != self.list.capacity and self.spare.capacity < self.list.capacity:
                 self.spare = self.empty_list(self.list.capacity)
-            wp.launch(K.build_neighbors_kernel, dim=self._dim(m.particle_count),
-                      inputs=[self.grid.data, state.x, m.particles.radius, self.query_radius, self.skin, self.list,
-                              self.spare, self.overflow, self.x_ref, self.half, m.particle_count, self.chunk], device=d)
+            K.launch_build_neighbors(self, state, m, old=self.list, new=self.spare, dim=self._dim(m.particle_count))
             need = int(self.overflow.numpy()[0])
             if need == 0:
                 break
@@ -155,30 +152,22 @@ class Contacts:
         """The rebuild as it runs inside a captured graph: fixed buffers (build into ``spare``, copy back), no
         host reads; an overflow sets ``halt`` (Solver.advance then grows the list eagerly)."""
         m = self.model
-        d = m.device
         n = m.particle_count
         self.grid.build(state.x)
         self.overflow.zero_()
-        wp.launch(K.build_neighbors_kernel, dim=self._dim(n),
-                  inputs=[self.grid.data, state.x, m.particles.radius, self.query_radius, self.skin, self.list,
-                          self.spare, self.overflow, self.x_ref, self.half, n, self.chunk], device=d)
-        wp.launch(K.rebuild_done_kernel, dim=1, inputs=[self.overflow, self.halt, self.rebuilds_dev], device=d)
-        wp.launch(K.copy_list_kernel, dim=self._dim(n), inputs=[self.spare, self.list, self.halt, n, self.chunk],
-                  device=d)
+        K.launch_build_neighbors(self, state, m, old=self.list, new=self.spare, dim=self._dim(n))
+        K.launch_rebuild_done(self, m)
+        K.launch_copy_list(self, m, src=self.spare, dst=self.list, dim=self._dim(n))
         self._walls_probes(state, probes)
 
     def _walls_probes(self, state: State, probes):
         """Which walls each particle may touch until the next build, and which probe holds it."""
         m = self.model
-        d = m.device
         if m.wall_data.count:
             if m.wall_data.count > 31:
                 raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
-            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
-                      inputs=[state.time, m.wall_data, self.wall_offset_ref, 1e30, self.rebuild_flag, 0], device=d)
-            wp.launch(K.wall_mask_kernel, dim=m.particle_count,
-                      inputs=[state.x, m.particles.radius, m.wall_data, 0.5 * self.skin + self.wall_skin,
-                              self.wall_mask, self.wall_offset_ref], device=d)
+            K.launch_wall_kinematics(state, m, self, half_wall_skin=1e30, clear_forces=0)  # offsets now, no flag
+            K.launch_wall_mask(state, m, self, margin=0.5 * self.skin + self.wall_skin)
         self.rebuild_flag.zero_()
         if probes.count > 0:
-            wp.launch(K.probe_membership_kernel, dim=m.particle_count, inputs=[state.x, probes], device=d)
+            K.launch_probe_membership(state.x, probes, m.device)

@@ -229,16 +229,13 @@ class Solver:
 
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
         m = self.model
-        d = m.device
         n = m.particle_count
         if self.half:
             raise ConfigError("Solver.half", self.half, "0 with threads (slices write disjoint particles only)")
         S = self.slices
         cut = np.linspace(0, n, S + 1).astype(int)
         if m.wall_data.count:
-            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
-                      inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
-                              contacts.rebuild_flag, 1], device=d)
+            K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
         for a in self._acc.values():
             a.zero_()
 
@@ -269,7 +266,7 @@ class Solver:
         run(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
                                          halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
                                          end=int(cut[k + 1])))
-        wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt, halt, self._steps_dev], device=d)
+        K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
 
     def _dim(self, n: int) -> int:
         return (n + self.chunk - 1) // self.chunk
@@ -391,12 +388,9 @@ class Solver:
         if self.threads is not None:
             return self._launch_step_threaded(state, contacts, b, halt)
         m = self.model
-        d = m.device
         n = m.particle_count
         if m.wall_data.count:
-            wp.launch(K.wall_kinematics_kernel, dim=m.wall_data.count,
-                      inputs=[state.time, m.wall_data, contacts.wall_offset_ref, 0.5 * contacts.wall_skin,
-                              contacts.rebuild_flag, 1], device=d)
+            K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
         if self.half:
             state.f.zero_()
             state.torque.zero_()
@@ -410,7 +404,7 @@ class Solver:
                         halt=halt, dim=self._dim(n))
         K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
                            dim=self._dim(n))
-        wp.launch(K.advance_time_kernel, dim=1, inputs=[state.time, self.dt, halt, self._steps_dev], device=d)
+        K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
 
 
 _LOADED = set()

@@ -104,3 +104,8 @@ def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim, s
            damping=damping, dt=dt, x_ref=contacts.x_ref, half_skin_sq=(0.5 * contacts.skin) ** 2,
            rebuild=contacts.rebuild_flag, n_items=model.particle_count if end is None else end, offset=start,
            chunk=chunk, halt=halt)
+
+
+def launch_advance_time(state, model, *, dt, halt, steps):
+    """advance_time_kernel: the device clock state.time [s] and the step counter ``steps`` advance by one step."""
+    launch(advance_time_kernel, 1, model.device, time=state.time, dt=dt, halt=halt, steps=steps)

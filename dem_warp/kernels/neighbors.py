@@ -2,7 +2,7 @@
 import warp as wp
 
 from ..broadphase import GridData, cell_coords, cell_index
-from .common import NeighborList, nbr_slot
+from .common import NeighborList, launch, nbr_slot
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -84,3 +84,24 @@ def build_neighbors_kernel(
             count = nbr_new.capacity
         nbr_new.count[i] = count
         x_ref[i] = xi
+
+
+def launch_build_neighbors(contacts, state, model, *, old, new, dim):
+    """build_neighbors_kernel: the list ``new`` from the grid, carrying the tangential history over from
+    ``old``; contacts.overflow records the most neighbours found when a particle has more than the capacity."""
+    c = contacts
+    launch(build_neighbors_kernel, dim, model.device, grid=c.grid.data, x=state.x, radius=model.particles.radius,
+           query_radius=c.query_radius, skin=c.skin, nbr_old=old, nbr_new=new, overflow=c.overflow, x_ref=c.x_ref,
+           half=c.half, n_items=model.particle_count, chunk=c.chunk)
+
+
+def launch_copy_list(contacts, model, *, src, dst, dim):
+    """copy_list_kernel: ``dst`` = ``src`` (counts, indices, history) unless contacts.halt is set."""
+    launch(copy_list_kernel, dim, model.device, src=src, dst=dst, halt=contacts.halt, n_items=model.particle_count,
+           chunk=contacts.chunk)
+
+
+def launch_rebuild_done(contacts, model):
+    """rebuild_done_kernel: an overflowing build inside a graph sets contacts.halt, else counts the build."""
+    c = contacts
+    launch(rebuild_done_kernel, 1, model.device, overflow=c.overflow, halt=c.halt, rebuilds=c.rebuilds_dev)

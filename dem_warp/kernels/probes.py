@@ -1,7 +1,7 @@
 """Virtual probes: their device data and which particle lies in which probe (rebuilt with the list)."""
 import warp as wp
 
-from .common import Probes
+from .common import Probes, launch
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -34,4 +34,6 @@ def probe_membership_kernel(x: wp.array(dtype=wp.vec3), probes: Probes):
     probes.particle_probe[i] = found
 
 
-# --------------------------------------------------------------------------- bonds
+def launch_probe_membership(x, probes, device):
+    """probe_membership_kernel: which probe (or -1) holds each particle at positions x [m]."""
+    launch(probe_membership_kernel, x.shape[0], device, x=x, probes=probes)

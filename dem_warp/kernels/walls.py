@@ -1,7 +1,7 @@
 """Walls: prescribed kinematics, which walls a particle may touch, the float64 closest point on a triangle."""
 import warp as wp
 
-from .common import MOTION_SINE, MOTION_VELOCITY, Walls
+from .common import MOTION_SINE, MOTION_VELOCITY, Walls, launch
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -89,3 +89,18 @@ def closest_point_triangle64(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d)
         return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))
     denom = wp.float64(1.0) / (va + vb + vc)
     return a + ab * (vb * denom) + ac * (vc * denom)
+
+
+def launch_wall_kinematics(state, model, contacts, *, half_wall_skin, clear_forces):
+    """wall_kinematics_kernel on every wall: offsets and velocities at the device time; a wall that moved
+    more than half_wall_skin [m] since the last build raises contacts.rebuild_flag; clear_forces zeroes the
+    walls' force sums for the step."""
+    launch(wall_kinematics_kernel, model.wall_data.count, model.device, time=state.time, walls=model.wall_data,
+           offset_ref=contacts.wall_offset_ref, half_wall_skin=half_wall_skin, rebuild=contacts.rebuild_flag,
+           clear_forces=clear_forces)
+
+
+def launch_wall_mask(state, model, contacts, *, margin):
+    """wall_mask_kernel: which walls each particle may touch until the next build (within margin [m])."""
+    launch(wall_mask_kernel, model.particle_count, model.device, x=state.x, radius=model.particles.radius,
+           walls=model.wall_data, margin=margin, mask=contacts.wall_mask, offset_ref=contacts.wall_offset_ref)
