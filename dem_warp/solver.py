@@ -148,7 +148,7 @@ class Solver:
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
                  skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
-                 graph: bool | None = None, threads: int | None = None, slices: int = 8):
+                 graph: bool | None = None, threads: int | None = None, slices: int = 8, layout: str = "full"):
         self.model = model
         dt_r = model.rayleigh_time_step()
         if dt is None:
@@ -186,23 +186,33 @@ class Solver:
         self.threads = None
         """CPU threads of a step (None: Warp's one); see _setup_threads."""
         if threads is not None:
-            self._setup_threads(threads, slices)
+            self._setup_threads(threads, slices, layout)
 
-    def _setup_threads(self, threads, slices):
+    def _setup_threads(self, threads, slices, layout="full"):
         """Threaded CPU steps: the particles (and bonds) are cut into ``slices`` fixed contiguous ranges, and
         each stage of a step (bonds, forces, integration) launches its slices from ``threads`` Python threads
         (Warp's CPU launch releases the GIL).  Race-free by layout: the full neighbour list (each particle
         gathers its own forces; self.half = 0) and bond forces gathered, not added to both ends; the walls' and
         probes' sums, the only shared targets, go to per-slice accumulators summed in slice order after the
         stage.  The slices, not the threads, fix every rounding: any threads <= slices give bit-identical
-        results (tests/test_threads.py).  Graphs are off: a step is launched from Python."""
+        results (tests/test_threads.py).  Graphs are off: a step is launched from Python.
+
+        ``layout = "half"``: the half neighbour list (each pair once, the CPU's serial layout, about half the
+        pair work of the full list) instead.  A pair's reaction on a particle of the same slice is added
+        directly; one on a later slice's particle (the list holds j > i) goes to this slice's reaction
+        buffers (slices x N), added to each particle in slice order after the force stage
+        (add_reactions_kernel).  Still no two threads write one value, and still bit-identical for any
+        threads <= slices."""
         from concurrent.futures import ThreadPoolExecutor
         m = self.model
         if m.device.is_cuda:
             raise ConfigError("threads", threads, "a CPU option (on CUDA every particle has its own thread)")
         self.threads = int(check_range("threads", threads, 1))
         self.slices = int(check_range("slices", slices, self.threads, MAX_SLICES))
-        self.half = 0
+        if layout not in ("full", "half"):
+            raise ConfigError("layout", layout, '"full" (each particle gathers) or "half" (each pair once)')
+        self.layout = layout
+        self.half = 1 if layout == "half" else 0
         self.graph = False
         self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-step")
         S, d = self.slices, m.device
@@ -212,6 +222,11 @@ class Solver:
                      "impulse": wp.zeros((S, nw), dtype=wp.vec3, device=d),
                      "face_impulse": wp.zeros((S, nw), dtype=float, device=d),
                      "moment_impulse": wp.zeros((S, npr), dtype=wp.mat33, device=d)}
+        n = m.particle_count
+        self._react = None
+        if self.half:  # cross-slice reactions, one row per slice
+            self._react = (wp.zeros((S, n), dtype=wp.vec3, device=d), wp.zeros((S, n), dtype=wp.vec3, device=d),
+                           wp.zeros((S, n), dtype=float, device=d), wp.zeros((S, n), dtype=float, device=d))
         self._slice_walls, self._slice_probes = [], []
         wd, pr = m.wall_data, self.probes
         for k in range(S):
@@ -230,14 +245,18 @@ class Solver:
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
         m = self.model
         n = m.particle_count
-        if self.half:
-            raise ConfigError("Solver.half", self.half, "0 with threads (slices write disjoint particles only)")
+        if self.half != (self.layout == "half"):
+            raise ConfigError("Solver.half", self.half, f"{int(self.layout == 'half')} with threads in the "
+                              f"{self.layout!r} layout (set by Solver(layout=...))")
         S = self.slices
         cut = np.linspace(0, n, S + 1).astype(int)
         if m.wall_data.count:
             K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
         for a in self._acc.values():
             a.zero_()
+        if self.half:  # the half list adds into the sums: zero them and the reaction buffers
+            for a in (state.f, state.torque, state.rolling, state.load) + self._react:
+                a.zero_()
 
         def run(stage):
             list(self._pool.map(stage, range(S)))
@@ -247,10 +266,16 @@ class Solver:
             run(lambda k: K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=0, chunk=self.chunk, halt=halt,
                                          dim=self._dim(bcut[k + 1] - bcut[k]), start=int(bcut[k]), end=int(bcut[k + 1]),
                                          broken_slot=k))
+        react = self._react
         run(lambda k: K.launch_forces(state, m, contacts, b, self._slice_probes[k], dt=self.dt, use_bonds=int(b.count > 0),
-                                      contact_bonded=int(self.contact_while_bonded or b.count == 0), half=0,
+                                      contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half,
                                       chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
-                                      end=int(cut[k + 1]), walls=self._slice_walls[k]))
+                                      end=int(cut[k + 1]), walls=self._slice_walls[k],
+                                      react=tuple(a[k] for a in react) if react else None))
+        if react:
+            run(lambda k: K.launch_add_reactions(state, m, react, slices=S, chunk=self.chunk, halt=halt,
+                                                 dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
+                                                 end=int(cut[k + 1])))
         # the walls' and probes' sums, in slice order (CPU arrays: numpy views)
         wd = m.wall_data
         if wd.count:

@@ -270,10 +270,14 @@ def test_restart_gives_identical_steps(device, tmp_path):
 
 
 def lattice_block(device, dt, steps):
-    """8^3 simple-cubic bonded block (z = 6) at rest on nothing, after a small kick."""
+    """6^3 simple-cubic bonded block (z = 6) at rest on nothing, after a small kick of every particle's
+    velocity (1 mm/s) and spin (0.5 rad/s: the rotational mode sets the bound; without a spin kick the
+    rolling friction, which holds spins it can stop within a step, would keep the mode from starting)."""
     g = np.stack(np.meshgrid(*[np.arange(6)] * 3, indexing="ij"), -1).reshape(-1, 3) * 2 * R * 0.999
-    vel = np.random.default_rng(5).normal(0, 1e-3, g.shape)
+    rng = np.random.default_rng(5)
+    vel = rng.normal(0, 1e-3, g.shape)
     model, state, solver, c, bonds, p = bonded(device, g, velocity=vel, dt=dt)
+    state.omega.assign(rng.normal(0, 0.5, g.shape).astype(np.float32))
     solver.dt = dt
     ke0 = state.kinetic_energy(model)
     for _ in range(steps):

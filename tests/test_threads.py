@@ -12,7 +12,7 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(threads, half=None, steps=300):
+def scene(threads, half=None, steps=300, layout="full"):
     """A jittered lattice over an oscillating floor in a box, bonds in the lowest layer, two probes; runs
     ``steps`` steps (several neighbour-list rebuilds) and returns the state and the readings."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
@@ -29,7 +29,7 @@ def scene(threads, half=None, steps=300):
                            sense_area=side * side if name == "floor" else 0.0))
     model = b.finalize("cpu")
     probes = K.make_probes([[side / 2, side / 2, 0.01], [side / 2, side / 2, 0.03]], 0.008, model.particle_count, "cpu")
-    solver = dw.Solver(model, dt=2e-5, probes=probes, threads=threads)
+    solver = dw.Solver(model, dt=2e-5, probes=probes, threads=threads, **({"layout": layout} if threads else {}))
     if half is not None:
         solver.half = half
     state = model.state()
@@ -47,14 +47,16 @@ def scene(threads, half=None, steps=300):
             "pairs": c.pairs()}
 
 
-def test_any_thread_count_gives_the_same_bits():
+@pytest.mark.parametrize("layout", ["full", "half"])
+def test_any_thread_count_gives_the_same_bits(layout):
     """threads = 1, 2 and 3 (8 slices each): every array bit for bit -- particles, wall and probe sums,
-    bonds -- over 300 steps with bonds, moving walls, probes and neighbour-list rebuilds.  A race (two
-    threads writing one particle, or one wall's sum) would show as differing last bits."""
-    ref = scene(1)
+    bonds -- over 300 steps with bonds, moving walls, probes and neighbour-list rebuilds, in both layouts
+    (full list; half list with cross-slice reaction buffers).  A race (two threads writing one particle, or
+    one wall's sum) would show as differing last bits."""
+    ref = scene(1, layout=layout)
     assert ref["rebuilds"] >= 2 and np.abs(ref["probe"]).max() > 0 and np.abs(ref["wall_impulse"]).max() > 0
     for threads in (2, 3):
-        out = scene(threads)
+        out = scene(threads, layout=layout)
         for k in ref:
             np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
 
@@ -73,6 +75,22 @@ def test_threaded_particles_equal_the_serial_full_list_step():
         np.testing.assert_allclose(a, b, rtol=0, atol=n * 1.2e-7 * np.abs(a).max(), err_msg=k)
 
 
+def test_threaded_half_list_equals_the_serial_half_list_step_to_rounding():
+    """The half-list threaded step adds a particle's cross-slice reactions after its own sums (the serial
+    step adds them as they come), a different order of float32 additions: after 2 steps the forces agree
+    within 16 eps max|f| and the velocities within 8 eps max|v| (a few additions of ~eps each), the neighbour
+    pairs exactly.  (Later, a contact that opens or closes on one side of a rounding turns ulps into
+    forces: this bed of nearly touching particles diverges from step 5 on, as any two summation orders do.)"""
+    thr = scene(2, steps=2, layout="half")
+    ser = scene(None, half=1, steps=2)
+    np.testing.assert_array_equal(thr["pairs"], ser["pairs"])
+    eps = 1.2e-7
+    for k, m in (("f", 16), ("v", 8), ("w", 8), ("x", 2)):
+        a, b = np.asarray(thr[k], float), np.asarray(ser[k], float)
+        np.testing.assert_allclose(a, b, rtol=0, atol=m * eps * np.abs(b).max(), err_msg=k)
+    assert not np.array_equal(thr["f"], ser["f"])  # the orders do differ: the comparison is not trivial
+
+
 def test_threads_are_a_cpu_option_with_valid_counts():
     from dem_warp.errors import ConfigError
     b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
@@ -82,6 +100,8 @@ def test_threads_are_a_cpu_option_with_valid_counts():
         dw.Solver(model, dt=1e-6, threads=0)
     with pytest.raises(ConfigError, match="slices"):
         dw.Solver(model, dt=1e-6, threads=4, slices=2)
+    with pytest.raises(ConfigError, match="layout"):
+        dw.Solver(model, dt=1e-6, threads=2, layout="diagonal")
 
 
 def test_runs_with_threads_from_the_cli_give_the_same_bits(tiny_prepared, tmp_path):

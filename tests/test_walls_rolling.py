@@ -161,3 +161,36 @@ def test_rolling_torque_follows_the_own_spin_convention(device):
     expected = mu_r * f_n * (R - 0.5 * d)
     # float32 overlap d at x = 8e-3 m: ulp 9.3e-10 m -> d to 1e-4, F ~ d^1.5 to 1.5e-4
     np.testing.assert_allclose(state.rolling.numpy(), [expected, expected], rtol=5e-4)
+
+
+@pytest.mark.parametrize("noise_axis", [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.6, 0.0, 0.8)])
+def test_rolling_friction_holds_a_stopped_particle_whatever_its_rounding_spin(device, noise_axis):
+    """A particle the rolling friction has stopped keeps a spin of rounding size (1e-7 rad/s) in some
+    direction.  A torque T below the friction limit M_r then must leave it at rest: omega = 0 after the
+    step (|T| ii dt = 2.9 rad/s < M_r ii dt = 4.4 rad/s).  Taken as the friction's axis, the residue's
+    random direction let T spin the particle up about the other axes (at |T| ii dt in the worst case)."""
+    import warp as wp
+
+    from dem_warp import kernels as K
+    b = builder({"s": SOFT}, {("s", "s"): (0.5, 0.5, 0.1)}, gravity=(0.0, 0.0, 0.0))
+    b.add_particles([[0.0, 0.0, 0.0]], 0.004, "s")
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=2e-5)
+    c = solver.contacts(state)
+    inertia = 1.0 / float(model.particles.inv_inertia.numpy()[0])
+    torque = 2.9 * inertia / solver.dt * np.array([0.0, 0.0, 1.0])  # |T| ii dt = 2.9 rad/s about z
+    m_r = 4.4 * inertia / solver.dt
+    state.omega.assign(np.array([1e-7 * np.asarray(noise_axis)], np.float32))
+    state.torque.assign(np.array([torque], np.float32))
+    state.rolling.assign(np.array([m_r], np.float32))
+    state.f.zero_()
+    K.launch_integrate(state, model, c, damping=0.0, dt=solver.dt, chunk=solver.chunk, halt=solver._no_halt, dim=1)
+    wp.synchronize_device(device)
+    np.testing.assert_array_equal(state.omega.numpy()[0], np.zeros(3, np.float32))
+    # above the limit the friction takes M_r ii dt off the trial spin: omega = (2.9 + 3.0 - 4.4) rad/s about z
+    state.omega.assign(np.array([1e-7 * np.asarray(noise_axis)], np.float32))
+    state.torque.assign(np.array([torque * (5.9 / 2.9)], np.float32))
+    K.launch_integrate(state, model, c, damping=0.0, dt=solver.dt, chunk=solver.chunk, halt=solver._no_halt, dim=1)
+    w = state.omega.numpy()[0]
+    assert w[2] == pytest.approx(1.5, rel=1e-4) and abs(w[0]) < 1e-4 and abs(w[1]) < 1e-4

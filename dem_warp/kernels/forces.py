@@ -17,9 +17,12 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                   pairs: wp.array(dtype=PairParams), material_count: int, nbr: NeighborList, bonds: BondList,
                   contact_bonded: int, probes: Probes, probe: int, dt: float, f_out: wp.array(dtype=wp.vec3),
                   t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
-                  half: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
+                  half: int, n_end: int, fr_out: wp.array(dtype=wp.vec3), tr_out: wp.array(dtype=wp.vec3),
+                  rr_out: wp.array(dtype=float), lr_out: wp.array(dtype=float),
+                  f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
-    order as a single loop, so the bits do not change); with half = 1 the reactions go to j by atomics."""
+    order as a single loop, so the bits do not change); with half = 1 the reactions go to j by atomics: into
+    the outputs when j < n_end, else into the reaction buffers *r_out (a threaded step's cross-slice sums)."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -58,10 +61,16 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             if probe >= 0:
                 sig += wp.outer(li * n, fc)
             if half != 0:
-                wp.atomic_add(f_out, j, -fc)
-                wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
-                wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
-                wp.atomic_add(load_out, j, wp.length(fc))
+                if j < n_end:  # j in this launch's range: its sums directly
+                    wp.atomic_add(f_out, j, -fc)
+                    wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
+                    wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
+                    wp.atomic_add(load_out, j, wp.length(fc))
+                else:  # beyond it (a threaded step's later slice): this slice's reaction buffers
+                    wp.atomic_add(fr_out, j, -fc)
+                    wp.atomic_add(tr_out, j, wp.cross(lj * n, ft))
+                    wp.atomic_add(rr_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
+                    wp.atomic_add(lr_out, j, wp.length(fc))
                 if probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
@@ -189,6 +198,10 @@ def force_kernel(
     t_out: wp.array(dtype=wp.vec3),
     roll_out: wp.array(dtype=float),
     load_out: wp.array(dtype=float),
+    fr_out: wp.array(dtype=wp.vec3),
+    tr_out: wp.array(dtype=wp.vec3),
+    rr_out: wp.array(dtype=float),
+    lr_out: wp.array(dtype=float),
     half: int,
     n_items: int,
     offset: int,
@@ -225,7 +238,8 @@ def force_kernel(
         # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
         f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
                                                material_count, nbr, bonds, contact_bonded, probes, probe, dt, f_out,
-                                               t_out, roll_out, load_out, half, f, tq, roll, load, sig)
+                                               t_out, roll_out, load_out, half, n_items, fr_out, tr_out, rr_out,
+                                               lr_out, f, tq, roll, load, sig)
         f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
                                                wall_shear, wall_mask, probe, dt, f, tq, roll, load, sig)
         if use_bonds != 0:
@@ -249,9 +263,12 @@ def force_kernel(
 
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
-                  start=0, end=None, walls=None):
+                  start=0, end=None, walls=None, react=None):
     """force_kernel: contact, wall and (use_bonds) gathered bond forces on the particles [start, end) (default
-    all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data)."""
+    all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data); with the
+    half list, reactions on particles >= end into ``react`` = (f, torque, rolling, load) buffers (default the
+    state's own: a serial step has none beyond its end)."""
+    fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
     launch(force_kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
            particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
@@ -259,4 +276,37 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
            wall_shear=contacts.wall_shear,
            wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds, contact_bonded=contact_bonded,
            probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
-           half=half, n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
+           fr_out=fr, tr_out=tr, rr_out=rr, lr_out=lr, half=half, n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
+
+
+@wp.kernel
+def add_reactions_kernel(f: wp.array(dtype=wp.vec3), tq: wp.array(dtype=wp.vec3), roll: wp.array(dtype=float),
+                         load: wp.array(dtype=float), fr: wp.array2d(dtype=wp.vec3), tr: wp.array2d(dtype=wp.vec3),
+                         rr: wp.array2d(dtype=float), lr: wp.array2d(dtype=float), slices: int, n_items: int,
+                         offset: int, chunk: int, halt: wp.array(dtype=int)):
+    """Each particle's cross-slice reactions (rows 0..slices-1 of the buffers, in that order) added to its sums."""
+    tid = wp.tid()
+    if halt[0] != 0:
+        return
+    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        a = f[i]
+        b = tq[i]
+        c = roll[i]
+        e = load[i]
+        for k in range(slices):
+            a += fr[k, i]
+            b += tr[k, i]
+            c += rr[k, i]
+            e += lr[k, i]
+        f[i] = a
+        tq[i] = b
+        roll[i] = c
+        load[i] = e
+
+
+def launch_add_reactions(state, model, react, *, slices, chunk, halt, dim, start, end):
+    """add_reactions_kernel on the particles [start, end): the (slices, N) reaction buffers ``react`` =
+    (f, torque, rolling, load) into state.f/torque/rolling/load."""
+    fr, tr, rr, lr = react
+    launch(add_reactions_kernel, dim, model.device, f=state.f, tq=state.torque, roll=state.rolling, load=state.load,
+           fr=fr, tr=tr, rr=rr, lr=lr, slices=slices, n_items=end, offset=start, chunk=chunk, halt=halt)

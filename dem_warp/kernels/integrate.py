@@ -74,18 +74,26 @@ def integrate_kernel(
             ii = particles.inv_inertia[i]
             w_new = wi + ti * (ii * dt)
             # rolling friction: constant torque against omega_hat (the spin at the
-            # start of the step, or the trial spin when at rest); it can stop the
-            # spin within a step but never reverse it, so it also holds a ball at rest
+            # start of the step, or the trial spin when the particle is at rest); it
+            # can stop the spin within a step but never reverse it, so it also holds
+            # a ball at rest.  "At rest": a start spin the friction could stop within
+            # this step (|omega| <= dw) -- not only exactly zero: the spin a stopped
+            # particle keeps is a rounding residue of random direction, and taken as
+            # the axis it let a torque below the friction limit spin the particle up
+            # about the other two axes (tests/test_walls_rolling.py)
             m_r = roll[i]
+            dw = m_r * ii * dt
             axis = wi
-            if wp.length_sq(axis) == 0.0:
+            at_rest = wp.length(wi) <= dw
+            if at_rest:
                 axis = w_new
             wl = wp.length(axis)
             if m_r > 0.0 and wl > 0.0:
                 axis = axis / wl
-                dw = m_r * ii * dt
                 comp = wp.dot(w_new, axis)
-                if comp > 0.0:
+                if at_rest and comp <= dw:
+                    w_new = wp.vec3(0.0)  # held: the torque is below the friction limit
+                elif comp > 0.0:
                     w_new = w_new - wp.min(dw, comp) * axis
             v[i] = vi
             omega[i] = w_new
