@@ -3,7 +3,7 @@
     python scripts/wave_speed.py [--set k=v ...] [--label NAME]
 
 The board gives the 0-moment bed one push (a sine of 100 Hz and 0.5 mm: its first quarter cycle, 2.5 ms,
-is the pulse; a smaller push does not cross the gap between the board and the bed, scripts/board_gap.py)
+is the pulse; a much smaller push hardly loads the bed: it leans on the board at a few points, scripts/board_gap.py)
 and the probes at 30, 60, 100 and 140 mm record the mean stress at 20 kHz (dt = 2.5e-5 s, two steps a
 sample) for 8 ms.  The arrival time at a probe is when its pressure first
 exceeds 20 % of its largest value in the record; the speed is the slope of distance against arrival time
