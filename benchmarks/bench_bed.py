@@ -25,7 +25,7 @@ from dem_warp import geometry
 R = 0.004
 
 
-def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice"):
+def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice", layout="full"):
     side = int(round(n ** (1 / 3)))
     nx, ny = side, side
     nz = int(np.ceil(n / (nx * ny)))
@@ -46,7 +46,7 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="la
         b.add_wall(dw.Wall(name, v, t, "plastic"))
     model = b.finalize(device)
     state = model.state()
-    solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads)
+    solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads, **({"layout": layout} if threads else {}))
     if slot_major is not None:
         solver.slot_major = slot_major  # the study scene's step (below the bond stability bound)
     contacts = solver.contacts(state)
@@ -57,12 +57,13 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="la
     return model, state, solver, contacts, bl
 
 
-def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice"):
+def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice",
+            layout="full"):
     """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
 
     Each block is one ``Solver.advance`` call: with graphs, one captured graph
     of ``steps`` steps (captured in the warm-up), replayed."""
-    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order)
+    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order, layout)
     solver.advance(state, contacts, bl, warmup)
     solver.advance(state, contacts, bl, steps)  # captures the block's graph
     wp.synchronize_device(device)
@@ -94,6 +95,9 @@ def main(argv=None):
                     help="neighbour-slot storage order (auto: the device's default, slot-major on CUDA)")
     ap.add_argument("--threads", type=int, nargs="+", default=[0],
                     help="CPU threads of a step (Solver(threads=N), 8 slices, full list; 0: the default serial step)")
+    ap.add_argument("--thread-layout", choices=["full", "half", "both"], default="full",
+                    help="neighbour list of the threaded step (Solver(layout=...)): full (gather) or half (each pair "
+                         "once, cross-slice reactions buffered)")
     ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
                     help="particle numbering: lattice (z fastest, spatially coherent) or random (the same bed, "
                          "numbered at random: what a bed that has moved looks like to the gathers)")
@@ -109,9 +113,13 @@ def main(argv=None):
     for n in a.n:
         for mode in a.modes:
             orders = ["lattice", "random"] if a.order == "both" else [a.order]
-            for graph, sm, th, od in [(g, l, t, o) for g in graphs for l in layouts for t in a.threads for o in orders]:
-                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od)
-                print(f"{mode + ('*' if od == 'random' else ''):<10} {th or '-':>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
+            tls = ["full", "half"] if a.thread_layout == "both" else [a.thread_layout]
+            combos = [(g, l, t, o, tl) for g in graphs for l in layouts for t in a.threads for o in orders
+                      for tl in (tls if t else ["-"])]
+            for graph, sm, th, od, tl in combos:
+                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od,
+                            tl if th else "full")
+                print(f"{mode + ('*' if od == 'random' else ''):<10} {(f'{th}/{tl}' if th else '-'):>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
                       f"{r['steps']:>6} {r['seconds']:>9.3f} {r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
 
 

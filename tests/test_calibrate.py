@@ -130,8 +130,8 @@ def test_calibration_recovers_the_shear_modulus_behind_its_targets_and_resumes_f
     pressures at 25 and 70 mm with the soil's shear modulus G0 = 9.6 MPa.  A calibration of G over
     [4.8, 24] MPa (log scale; G0 is not the box centre) on 2 worker processes, stopped after 4 trials and
     started again with a budget of 10, repeats none of the 4 and recovers G0 within 10 %.
-    Why 10 %: at these frequencies the peaks grow smoothly with G, d ln p / d ln G ~ 0.3-0.5 (the table in
-    docs/calibration.md), so a 10 % error in G is a 3-5 % error in p, resolved by the 10 trials."""
+    Why 10 %: at these frequencies the peaks grow smoothly with G, d ln p / d ln G ~ 0.3-0.4 (the table in
+    docs/calibration.md), so a 10 % error in G is a 3-4 % error in p, resolved by the 10 trials."""
     pytest.importorskip("distributed")
     from dem_warp.calibrate import calibrate, load_calibration
     from dem_warp.scene import load_set_file
