@@ -13,7 +13,7 @@
 # stab: the full-scale bed's stability against its bond bound (scripts/stability_scan.py)
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
-# Next session, in this order (docs/gpu.md): check2, design (carry runs/study = data/study), design again, sens, profile
+# Next session, in this order (docs/gpu.md): check2, design x3 (all 13 afresh: the rolling-friction fix), stab, sens, profile
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
