@@ -22,14 +22,18 @@ from dem_warp.scene import load_scene
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def arrival_times(ds, fraction=0.2):
-    """(distances [m], arrival times [s]) of the probes: the first sample above fraction x the record's peak."""
+def arrival_times(ds, fraction=0.2, component=None):
+    """(distances [m], arrival times [s]) of the probes: the first sample above fraction x the record's peak
+    of the pressure (-sigma_xx), or of one stress component ("xz": the shear a vertical push sends along x)."""
     t = ds.time.values
     out_d, out_t = [], []
     for k, kind in enumerate(ds.kind.values):
         if kind != "probe":
             continue
-        p = ds.pressure.isel(distance=k).values
+        if component:
+            p = ds.probe_stress.isel(distance=k).sel(component=component).values
+        else:
+            p = ds.pressure.isel(distance=k).values
         peak = np.nanmax(np.abs(p))
         above = np.nonzero(np.abs(p) >= fraction * peak)[0]
         if peak > 0 and len(above):
@@ -43,6 +47,8 @@ def main(argv):
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--label", default="default")
     ap.add_argument("--out", default="/tmp/dem_warp_wave")
+    ap.add_argument("--component", default=None, help="a probe stress component (xx yy zz xy xz yz) in place of the "
+                                                      "pressure, e.g. xz with --set board.direction=[0,0,1] (S waves)")
     a = ap.parse_args(argv)
     ov = ["time.dt=2.5e-5", "time.sample_rate=20000", "time.duration=0.008", "board.frequency=100",
           "board.amplitude=0.0005", "sensor.enabled=false", "probes.distances=[0.03, 0.06, 0.1, 0.14]",
@@ -50,10 +56,11 @@ def main(argv):
     cfg = load_scene(ROOT / "scenes" / "quickstart.toml", ov + a.overrides)
     path = Run(cfg, "cpu", progress=False, log=lambda m: None).execute(force=True)
     with xr.open_dataset(path) as ds:
-        d, t = arrival_times(ds)
+        d, t = arrival_times(ds, component=a.component)
     c = np.polyfit(t, d, 1)[0] if len(d) >= 2 else float("nan")
-    print(f"{a.label}: arrivals " + ", ".join(f"{x * 1000:.0f} mm {y * 1000:.2f} ms" for x, y in zip(d, t))
-          + f"; c_P = {c:.0f} m/s", flush=True)
+    what = f"sigma_{a.component}" if a.component else "pressure"
+    print(f"{a.label} ({what}): arrivals " + ", ".join(f"{x * 1000:.0f} mm {y * 1000:.2f} ms" for x, y in zip(d, t))
+          + f"; speed = {c:.0f} m/s", flush=True)
     return 0
 
 
