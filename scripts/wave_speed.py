@@ -1,13 +1,15 @@
-"""P-wave speed of the quickstart's bonded bed from arrival times at the probes (docs/stiffness.md).
+"""P- and S-wave speeds of the quickstart's bonded bed from arrival times at the probes (docs/stiffness.md).
 
-    python scripts/wave_speed.py [--set k=v ...] [--label NAME]
+    python scripts/wave_speed.py [--set k=v ...] [--label NAME]                         # P: the pressure
+    python scripts/wave_speed.py --component xz --set "board.direction=[0,0,1]"     # S: sigma_xz, vertical push
 
 The board gives the 0-moment bed one push (a sine of 100 Hz and 0.5 mm: its first quarter cycle, 2.5 ms,
-is the pulse; a much smaller push hardly loads the bed: it leans on the board at a few points, scripts/board_gap.py)
-and the probes at 30, 60, 100 and 140 mm record the mean stress at 20 kHz (dt = 2.5e-5 s, two steps a
-sample) for 8 ms.  The arrival time at a probe is when its pressure first
-exceeds 20 % of its largest value in the record; the speed is the slope of distance against arrival time
-(a least-squares line through the probes).  Prints one line: the label, the arrival times and the speed.
+is the pulse; a much smaller push hardly loads the bed, which leans on the board at a few points:
+scripts/board_gap.py) and the probes at 30, 60, 100 and 140 mm record the mean stress at 20 kHz
+(dt = 2.5e-5 s, two steps a sample) for 8 ms.  The arrival time at a probe is when its pressure (or the
+chosen stress component) first exceeds 20 % of its largest magnitude in the record; the speed is the slope
+of a least-squares line of distance against arrival time.  Prints one line: the label, the arrival times
+and the speed.
 """
 import argparse
 import sys
