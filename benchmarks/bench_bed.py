@@ -95,9 +95,10 @@ def main(argv=None):
                     help="neighbour-slot storage order (auto: the device's default, slot-major on CUDA)")
     ap.add_argument("--threads", type=int, nargs="+", default=[0],
                     help="CPU threads of a step (Solver(threads=N), 8 slices, full list; 0: the default serial step)")
-    ap.add_argument("--thread-layout", choices=["full", "half", "both"], default="full",
-                    help="neighbour list of the threaded step (Solver(layout=...)): full (gather) or half (each pair "
-                         "once, cross-slice reactions buffered)")
+    ap.add_argument("--thread-layout", choices=["full", "half", "slab", "both", "all"], default="full",
+                    help="neighbour list of the threaded step (Solver(layout=...)): full (gather), half (each pair "
+                         "once, cross-slice reactions buffered) or slab (each pair once, coloured slabs); both: "
+                         "full and half; all: the three")
     ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
                     help="particle numbering: lattice (z fastest, spatially coherent) or random (the same bed, "
                          "numbered at random: what a bed that has moved looks like to the gathers)")
@@ -113,7 +114,7 @@ def main(argv=None):
     for n in a.n:
         for mode in a.modes:
             orders = ["lattice", "random"] if a.order == "both" else [a.order]
-            tls = ["full", "half"] if a.thread_layout == "both" else [a.thread_layout]
+            tls = {"both": ["full", "half"], "all": ["full", "half", "slab"]}.get(a.thread_layout, [a.thread_layout])
             combos = [(g, l, t, o, tl) for g in graphs for l in layouts for t in a.threads for o in orders
                       for tl in (tls if t else ["-"])]
             for graph, sm, th, od, tl in combos:

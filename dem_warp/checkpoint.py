@@ -142,11 +142,18 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
     m = solver.model
     d = m.device
     half = int(np.asarray(arrays.get("nbr_half", [0]))[0])
+    slab = None
+    if solver.half == 2:  # the slabs of the last build, numbered again from its positions
+        from .contacts import slab_width, slabs
+        slab = slabs(np.asarray(arrays["x_ref"], np.float32).reshape(-1, 3),
+                     slab_width(m, float(np.asarray(arrays["skin"])[0])))[0]
     if half != solver.half:
-        arrays = convert_layout(arrays, solver.half)
+        arrays = convert_layout(arrays, solver.half, slab)
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
     c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap, half=solver.half, slot_major=solver.slot_major,
                  chunk=solver.chunk)
+    if slab is not None:
+        c.set_slabs(np.asarray(arrays["x_ref"], np.float32).reshape(-1, 3))
     c.load_lists(arrays["nbr_count"], np.asarray(arrays["nbr_index"]).reshape(-1, cap),
                  np.asarray(arrays["nbr_shear"]).reshape(-1, cap, 3))
     c.x_ref.assign(wp.array(np.asarray(arrays["x_ref"], np.float32), dtype=wp.vec3, device=d))
@@ -222,9 +229,10 @@ def subset(arrays: dict, keep: np.ndarray) -> dict:
     return out
 
 
-def convert_layout(arrays: dict, half: int) -> dict:
-    """Neighbour lists between the full (both directions) and half (j > i)
-    layouts, keeping every pair's tangential history (xi_ji = -xi_ij)."""
+def convert_layout(arrays: dict, half: int, slab: np.ndarray | None = None) -> dict:
+    """Neighbour lists between the layouts -- full (0: both directions), half (1: j > i) and slab (2: in the
+    row of the lower slab, ``slab`` [N] the slabs of x_ref, contacts.slabs) -- keeping every pair's
+    tangential history (xi_ji = -xi_ij)."""
     n = len(np.asarray(arrays["nbr_count"]))
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
     cnt = np.asarray(arrays["nbr_count"])
@@ -233,11 +241,17 @@ def convert_layout(arrays: dict, half: int) -> dict:
     ii = np.repeat(np.arange(n), cnt)
     mask = np.arange(cap)[None, :] < cnt[:, None]
     jj, xs = idx[mask], sh[mask]
-    if half:
+    if int(np.asarray(arrays.get("nbr_half", [0]))[0]) != 0:  # each pair once: both directions first
+        ii, jj, xs = np.concatenate([ii, jj]), np.concatenate([jj, ii]), np.concatenate([xs, -xs])
+    if half == 1:
         keep = jj > ii
         ii, jj, xs = ii[keep], jj[keep], xs[keep]
-    else:
-        ii, jj, xs = np.concatenate([ii, jj]), np.concatenate([jj, ii]), np.concatenate([xs, -xs])
+    elif half == 2:
+        if slab is None:
+            raise ValueError("convert_layout to the slab layout (half = 2) needs the particles' slabs")
+        slab = np.asarray(slab)
+        keep = (slab[jj] > slab[ii]) | ((slab[jj] == slab[ii]) & (jj > ii))
+        ii, jj, xs = ii[keep], jj[keep], xs[keep]
     order = np.lexsort((jj, ii))
     ii, jj, xs = ii[order], jj[order], xs[order]
     new_cnt = np.bincount(ii, minlength=n)

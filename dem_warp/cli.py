@@ -27,8 +27,9 @@ def _scene_args(p):
     p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=None,
-                   help="CPU threads of each step (full neighbour list, bit-identical for any count up to 8; on 2 "
-                        "cores slower than the default serial step: BENCHMARKS.md)")
+                   help="CPU threads of each step (the coloured slab layout: bit-identical for any count; on 2 "
+                        "cores 1.1-1.25x the default serial step at 25 k particles, slower on small beds: "
+                        "BENCHMARKS.md)")
 
 
 def _init_warp(quiet_cuda: bool):

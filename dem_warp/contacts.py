@@ -4,8 +4,11 @@
     contacts.rebuild(state, probes)               # eager: grows the capacity when a build overflows
     contacts.rebuild_captured(state, probes)      # inside a captured graph: fixed buffers, no host reads
 
-Two layouts (``half``): each pair once (j > i), the reactions added to both ends -- the CPU's serial
-default; or both directions, each particle gathering its own forces -- CUDA and the threaded CPU step.
+Three layouts (``half``): 1, each pair once (j > i), the reactions added to both ends -- the CPU's serial
+default; 0, both directions, each particle gathering its own forces -- CUDA and the threaded CPU step's
+"full" layout; 2, each pair once in the row of the particle of the lower slab (slabs: the bed cut across
+its longest axis into layers a little wider than the search radius, renumbered at every build) -- the
+threaded CPU step's coloured "slab" layout (Solver(threads=N, layout="slab")).
 Two storage orders (``slot_major``): a particle's slots together (CPU) or each slot's particles together
 (coalesced on CUDA); host copies are always [N, K].  The Solver picks both for its device
 (Solver.half, Solver.slot_major) and passes them here; checkpoints convert between layouts
@@ -21,6 +24,38 @@ import warp as wp
 from . import kernels as K
 from .broadphase import CellGrid
 from .model import Model, State
+
+
+SLAB_MARGIN = 1.01
+"""Slab width / search radius: the margin keeps a pair at the search radius within two neighbouring slabs
+whatever the rounding of x / width."""
+
+
+def slab_width(model: Model, skin: float) -> float:
+    """Width of the slab layout's slabs [m]: SLAB_MARGIN x the search radius 2 R_max + skin."""
+    return SLAB_MARGIN * (2.0 * model.radius_max + float(skin))
+
+
+def slabs(x: np.ndarray, width: float, min_slabs: int = 8) -> tuple[np.ndarray, int]:
+    """The slabs of positions ``x`` [m], shape [N, 3]: layers ``width`` [m] wide across one axis, numbered from
+    0 at the lowest position; returns (slab index [N], axis).  The axis: of those that give at least
+    ``min_slabs`` slabs (room for threads), the one along which the particles' numbering runs most coherently
+    (most consecutive indices in one slab: a slab's particles, taken in index order, then read memory in
+    order -- a bed filled x-major is cut across x); none: the longest."""
+    x = np.asarray(x, np.float64)
+    if len(x) == 0:
+        return np.zeros(0, np.int32), 0
+    lo = x.min(0)
+    cand = []
+    for a in range(3):
+        sl = np.floor((x[:, a] - lo[a]) / width).astype(np.int32)
+        if int(sl.max()) + 1 >= min_slabs:
+            cand.append((int(np.count_nonzero(sl[1:] == sl[:-1])), a, sl))
+    if not cand:
+        a = int(np.argmax(x.max(0) - lo))
+        return np.floor((x[:, a] - lo[a]) / width).astype(np.int32), a
+    _, a, sl = max(cand, key=lambda c: (c[0], -c[1]))
+    return sl, a
 
 
 def _empty_list(n, capacity, device, slot_major=False):
@@ -44,7 +79,8 @@ class Contacts:
         self._n, self._device = n, d
         self.half = int(half)
         """1: the list holds each pair once (j > i; the CPU's layout, pair reactions added to both ends);
-        0: both directions (each particle gathers its own forces: CUDA, and the threaded CPU step)."""
+        0: both directions (each particle gathers its own forces: CUDA, and the threaded CPU step's "full"
+        layout); 2: each pair once, in the row of its particle of the lower slab (the "slab" layout)."""
         self.slot_major = bool(slot_major)
         """Storage order of the list's slots (see NeighborList.stride_i); host copies are always [N, K]."""
         self.chunk = int(chunk if chunk is not None else (1 if d.is_cuda else 256))
@@ -57,6 +93,13 @@ class Contacts:
         self.spare = self.empty_list(capacity)
         self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
         """Positions at the last build [m], shape [N]."""
+        self.slab = wp.zeros(n, dtype=int, device=d)
+        """half = 2: each particle's slab at the last build (0 = the first), shape [N]; see slabs()."""
+        self.slab_axis = 0
+        """half = 2: the axis the slabs cut across (the bed's longest at the last build) [-]."""
+        self.slab_width = slab_width(model, skin)
+        """half = 2: slab width [m], a little more than the search radius: a listed pair spans at most two
+        neighbouring slabs."""
         self.wall_shear = wp.zeros(n * max(len(model.walls), 1), dtype=wp.vec3, device=d)
         """Tangential history of particle-wall contacts [m], shape [N*W]."""
         self.wall_skin = float(wall_skin if wall_skin is not None else 2.0 * model.radius_max)
@@ -94,12 +137,17 @@ class Contacts:
         return _empty_list(self._n, capacity, self._device, self.slot_major)
 
     def pairs(self):
-        """Current neighbour pairs (i < j) as an int array [P, 2] (host copy)."""
+        """Current neighbour pairs (i < j) as an int array [P, 2] (host copy), in the order of i's row (the
+        layout half = 2 holds some pairs in j's row: those come as (j, i) sorted in with the rest)."""
         cap = self.list.capacity
         cnt, idx, _ = self.numpy_lists()
         mask = np.arange(cap)[None, :] < cnt[:, None]
         ii = np.repeat(np.arange(len(cnt)), cnt)
         jj = idx[mask]  # row-major: the same order as ii
+        if self.half == 2:
+            lo, hi = np.minimum(ii, jj), np.maximum(ii, jj)
+            o = np.lexsort((hi, lo))
+            return np.stack([lo[o], hi[o]], axis=1)
         keep = ii < jj
         return np.stack([ii[keep], jj[keep]], axis=1)
 
@@ -134,6 +182,8 @@ class Contacts:
         intact old list, so nothing is dropped.  Then the walls' masks and the probes' members."""
         m = self.model
         self.grid.build(state.x)
+        if self.half == 2:
+            self.set_slabs(state.x.numpy())
         while True:
             self.overflow.zero_()
             if self.spare.capacity != self.list.capacity and self.spare.capacity < self.list.capacity:
@@ -153,12 +203,20 @@ class Contacts:
         host reads; an overflow sets ``halt`` (Solver.advance then grows the list eagerly)."""
         m = self.model
         n = m.particle_count
+        if self.half == 2:
+            raise ValueError("the slab layout (half = 2) is built eagerly: it is the threaded CPU step's, which "
+                             "captures no graphs")
         self.grid.build(state.x)
         self.overflow.zero_()
         K.launch_build_neighbors(self, state, m, old=self.list, new=self.spare, dim=self._dim(n))
         K.launch_rebuild_done(self, m)
         K.launch_copy_list(self, m, src=self.spare, dst=self.list, dim=self._dim(n))
         self._walls_probes(state, probes)
+
+    def set_slabs(self, x: np.ndarray):
+        """Number the slabs of positions ``x`` [m] (the build's, so x_ref after it): self.slab, slab_axis."""
+        sl, self.slab_axis = slabs(x, self.slab_width)
+        self.slab.assign(wp.array(sl, dtype=int, device=self._device))
 
     def _walls_probes(self, state: State, probes):
         """Which walls each particle may touch until the next build, and which probe holds it."""

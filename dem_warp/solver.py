@@ -148,7 +148,7 @@ class Solver:
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
                  skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
-                 graph: bool | None = None, threads: int | None = None, slices: int = 8, layout: str = "full"):
+                 graph: bool | None = None, threads: int | None = None, slices: int = 8, layout: str = "slab"):
         self.model = model
         dt_r = model.rayleigh_time_step()
         if dt is None:
@@ -188,7 +188,7 @@ class Solver:
         if threads is not None:
             self._setup_threads(threads, slices, layout)
 
-    def _setup_threads(self, threads, slices, layout="full"):
+    def _setup_threads(self, threads, slices, layout="slab"):
         """Threaded CPU steps: the particles (and bonds) are cut into ``slices`` fixed contiguous ranges, and
         each stage of a step (bonds, forces, integration) launches its slices from ``threads`` Python threads
         (Warp's CPU launch releases the GIL).  Race-free by layout: the full neighbour list (each particle
@@ -202,19 +202,30 @@ class Solver:
         directly; one on a later slice's particle (the list holds j > i) goes to this slice's reaction
         buffers (slices x N), added to each particle in slice order after the force stage
         (add_reactions_kernel).  Still no two threads write one value, and still bit-identical for any
-        threads <= slices."""
+        threads <= slices.
+
+        ``layout = "slab"``: each pair once and no buffers -- the coloured schedule of :mod:`dem_warp.slabs`
+        (the bed in slabs across its longest axis, the even slabs at once, then the odd ones; every pair's and
+        bond's reactions added directly, the walls' and probes' sums one row per slab).  Bit-identical for
+        any number of threads (the slabs, fixed by the positions at each build, fix every rounding; ``slices``
+        is not used)."""
         from concurrent.futures import ThreadPoolExecutor
         m = self.model
         if m.device.is_cuda:
             raise ConfigError("threads", threads, "a CPU option (on CUDA every particle has its own thread)")
         self.threads = int(check_range("threads", threads, 1))
-        self.slices = int(check_range("slices", slices, self.threads, MAX_SLICES))
-        if layout not in ("full", "half"):
-            raise ConfigError("layout", layout, '"full" (each particle gathers) or "half" (each pair once)')
+        if layout not in ("full", "half", "slab"):
+            raise ConfigError("layout", layout, '"full" (each particle gathers), "half" (each pair once, '
+                              'reaction buffers) or "slab" (each pair once, coloured slabs)')
+        if layout != "slab":
+            self.slices = int(check_range("slices", slices, self.threads, MAX_SLICES))
         self.layout = layout
-        self.half = 1 if layout == "half" else 0
+        self.half = {"full": 0, "half": 1, "slab": 2}[layout]
         self.graph = False
         self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-step")
+        if layout == "slab":
+            self._slab_key, self._slab_rows = None, 0
+            return
         S, d = self.slices, m.device
         nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
         self._acc = {"force": wp.zeros((S, nw), dtype=wp.vec3, device=d),
@@ -242,7 +253,100 @@ class Solver:
             p.moment_impulse = self._acc["moment_impulse"][k]
             self._slice_probes.append(p)
 
+    def _slab_sums(self, rows: int):
+        """The slab layout's walls and probes with one row of sums per slab (at least ``rows`` rows)."""
+        if rows <= self._slab_rows:
+            return
+        m, d = self.model, self.model.device
+        rows = max(rows, 2 * self._slab_rows)
+        nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
+        self._acc = {"force": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
+                     "torque": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
+                     "impulse": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
+                     "face_impulse": wp.zeros(rows * nw, dtype=float, device=d),
+                     "moment_impulse": wp.zeros(rows * npr, dtype=wp.mat33, device=d)}
+        w, wd = K.Walls(), m.wall_data
+        for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time",
+                     "offset", "velocity", "sense_normal"):
+            setattr(w, name, getattr(wd, name))
+        for name in ("force", "torque", "impulse", "face_impulse"):
+            setattr(w, name, self._acc[name])
+        p, pr = K.Probes(), self.probes
+        p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
+        p.moment_impulse = self._acc["moment_impulse"]
+        self._slab_walls, self._slab_probes, self._slab_rows = w, p, rows
+
+    def _slab_schedule(self, contacts: Contacts, b: Bonds):
+        """The coloured schedule of the last build (dem_warp.slabs), made again after each build."""
+        from .slabs import schedule
+        key = (id(contacts), contacts._rebuilds_host, id(contacts.list), id(b), b.count)
+        if key != self._slab_key:
+            sch = schedule(contacts.slab.numpy(), b.pairs if b.count else None, self.threads)
+            d = self.model.device
+            self._slab = (sch, wp.array(sch.particles, dtype=int, device=d),
+                          wp.array(sch.bonds if len(sch.bonds) else np.zeros(1, np.int32), dtype=int, device=d))
+            self._slab_sums(sch.slab_count)
+            self._slab_key = key
+        return self._slab
+
+    def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt):
+        m = self.model
+        n = m.particle_count
+        if contacts.half != 2:
+            raise ConfigError("Contacts.half", contacts.half, "2 with threads in the 'slab' layout (make the "
+                              "contacts with Solver.contacts, or restore them with checkpoint.restore_contacts)")
+        sch, porder, border = self._slab_schedule(contacts, b)
+        if m.wall_data.count:
+            K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
+        for a in self._acc.values():
+            a.zero_()
+        for a in (state.f, state.torque, state.rolling, state.load):
+            a.zero_()
+        contact_bonded = int(self.contact_while_bonded or b.count == 0)
+
+        def work(phase, t):
+            (plo, phi), (blo, bhi) = sch.ranges[phase][t]
+            if bhi > blo:
+                K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
+                               dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=t, order=border,
+                               slab=contacts.slab)
+            if phi > plo:
+                K.launch_forces(state, m, contacts, b, self._slab_probes, dt=self.dt, use_bonds=0,
+                                contact_bonded=contact_bonded, half=2, chunk=self.chunk, halt=halt,
+                                dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls, order=porder)
+
+        T = self.threads
+        for phase in (0, 1):
+            list(self._pool.map(lambda t: work(phase, t), range(T)))
+        blo, bhi = sch.far
+        if bhi > blo:  # bonds stretched across more than one slab: alone, after both phases
+            K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
+                           dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=0, order=border,
+                           slab=contacts.slab)
+        # the walls' and probes' sums, row by row in slab order (CPU arrays: numpy views)
+        rows = sch.slab_count
+        wd = m.wall_data
+        if wd.count:
+            nw = wd.count
+            acc = {k: self._acc[k].numpy()[: rows * nw].reshape((rows, nw) + self._acc[k].numpy().shape[1:])
+                   for k in ("force", "torque", "impulse", "face_impulse")}
+            wd.force.numpy()[:nw] = acc["force"].sum(0)
+            wd.torque.numpy()[:nw] = acc["torque"].sum(0)
+            wd.impulse.numpy()[:nw] += acc["impulse"].sum(0)
+            wd.face_impulse.numpy()[:nw] += acc["face_impulse"].sum(0)
+        if self.probes.count:
+            npr = self.probes.count
+            mi = self._acc["moment_impulse"].numpy()[: rows * npr].reshape(rows, npr, 3, 3)
+            self.probes.moment_impulse.numpy()[:npr] += mi.sum(0)
+        cut = np.linspace(0, n, T + 1).astype(int)
+        list(self._pool.map(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt,
+                                                         chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]),
+                                                         start=int(cut[k]), end=int(cut[k + 1])), range(T)))
+        K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
+
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
+        if self.layout == "slab":
+            return self._launch_step_slab(state, contacts, b, halt)
         m = self.model
         n = m.particle_count
         if self.half != (self.layout == "half"):

@@ -47,12 +47,12 @@ def scene(threads, half=None, steps=300, layout="full"):
             "pairs": c.pairs()}
 
 
-@pytest.mark.parametrize("layout", ["full", "half"])
+@pytest.mark.parametrize("layout", ["full", "half", "slab"])
 def test_any_thread_count_gives_the_same_bits(layout):
     """threads = 1, 2 and 3 (8 slices each): every array bit for bit -- particles, wall and probe sums,
-    bonds -- over 300 steps with bonds, moving walls, probes and neighbour-list rebuilds, in both layouts
-    (full list; half list with cross-slice reaction buffers).  A race (two threads writing one particle, or
-    one wall's sum) would show as differing last bits."""
+    bonds -- over 300 steps with bonds, moving walls, probes and neighbour-list rebuilds, in the three layouts
+    (full list; half list with cross-slice reaction buffers; coloured slabs).  A race (two threads writing
+    one particle, or one wall's sum) would show as differing last bits."""
     ref = scene(1, layout=layout)
     assert ref["rebuilds"] >= 2 and np.abs(ref["probe"]).max() > 0 and np.abs(ref["wall_impulse"]).max() > 0
     for threads in (2, 3):
@@ -91,6 +91,88 @@ def test_threaded_half_list_equals_the_serial_half_list_step_to_rounding():
     assert not np.array_equal(thr["f"], ser["f"])  # the orders do differ: the comparison is not trivial
 
 
+def test_slab_layout_equals_the_serial_half_list_step_to_rounding():
+    """The slab layout holds the same pairs as the serial half list (each once, some in the other particle's
+    row) and adds the same terms in another order: after 2 steps forces within 16 eps max|f|, velocities
+    within 8 eps max|v| (as for the half layout above), the pair set exactly."""
+    thr = scene(2, steps=2, layout="slab")
+    ser = scene(None, half=1, steps=2)
+    key = lambda p: set(map(tuple, np.sort(np.asarray(p), axis=1)))
+    assert key(thr["pairs"]) == key(ser["pairs"]) and len(thr["pairs"]) == len(ser["pairs"])
+    eps = 1.2e-7
+    for k, m in (("f", 16), ("v", 8), ("w", 8), ("x", 2)):
+        a, b = np.asarray(thr[k], float), np.asarray(ser[k], float)
+        np.testing.assert_allclose(a, b, rtol=0, atol=m * eps * np.abs(b).max(), err_msg=k)
+    assert not np.array_equal(thr["f"], ser["f"])  # another order of additions: the comparison is not trivial
+
+
+def _slab_bed(threads):
+    b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(20), np.arange(4), np.arange(4), indexing="ij"), -1).reshape(-1, 3)
+    b.add_particles(g * 2.0 * R * 0.999 + rng.uniform(0, 0.02 * R, g.shape), R, "s")
+    model = b.finalize("cpu")
+    solver = dw.Solver(model, dt=2e-5, threads=threads, layout="slab")
+    state = model.state()
+    c = solver.contacts(state)
+    bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
+    return model, state, solver, c, bonds
+
+
+def test_slab_schedule_never_lets_two_threads_write_one_particle():
+    """The coloured schedule (dem_warp.slabs): within a phase, the particles each thread writes (its slabs'
+    particles, their list partners, its bonds' ends) are disjoint sets, for 2 to 4 threads; every particle
+    and bond is scheduled once.  The check itself fails for a schedule made with slabs narrower than the
+    search radius (pairs then span three slabs)."""
+    from dem_warp.slabs import schedule, writes
+    model, state, solver, c, bonds = _slab_bed(2)
+    cnt, idx, _ = c.numpy_lists()
+    entries = np.array([(i, idx[i, k]) for i in range(len(cnt)) for k in range(cnt[i])])
+    assert len(entries) > 100 and bonds.count > 100
+    slab = c.slab.numpy()
+    assert slab.max() >= 7 and c.slab_axis == 0  # the 20-particle axis, numbered x-major: coherent
+    for threads in (2, 3, 4):
+        s = schedule(slab, bonds.pairs, threads)
+        assert sorted(s.particles) == list(range(model.particle_count))
+        assert sorted(s.bonds) == list(range(bonds.count))
+        for phase in writes(s, entries, bonds.pairs):
+            busy = [w for w in phase if w]
+            assert sum(len(w) for w in busy) == len(set().union(*busy)), (threads, phase)
+    narrow = np.floor(state.x.numpy()[:, 0] / (0.5 * c.slab_width)).astype(int)  # half-width slabs
+    lower = (narrow[entries[:, 0]] < narrow[entries[:, 1]]) | ((narrow[entries[:, 0]] == narrow[entries[:, 1]])
+                                                               & (entries[:, 0] < entries[:, 1]))
+    oriented = np.where(lower[:, None], entries, entries[:, ::-1])  # the rows the narrow slabs would use
+    s = schedule(narrow, bonds.pairs, 3)
+    clash = [sum(len(w) for w in ph) - len(set().union(*ph)) for ph in writes(s, oriented, bonds.pairs)]
+    assert max(clash) > 0  # what the check catches
+
+
+def test_slab_layout_resumes_from_a_checkpoint_bit_for_bit(tmp_path):
+    """A checkpoint written by the slab layout and restored into it (slabs numbered again from the build's
+    positions) continues bit for bit; one restored into the serial half list continues to rounding."""
+    from dem_warp import checkpoint
+    model, state, solver, c, bonds = _slab_bed(2)
+    state.v.assign(np.random.default_rng(1).normal(0, 1.0, (model.particle_count, 3)).astype(np.float32))
+    solver.advance(state, c, bonds, 50)
+    path = tmp_path / "ck.nc"
+    checkpoint.save(path, state, c, bonds)
+    r0 = c.rebuild_count
+    solver.advance(state, c, bonds, 50)
+    assert c.rebuild_count >= r0 + 2  # builds after the restore: slabs renumbered, pairs turned round
+    arrays, _ = checkpoint.load(path)
+    s2 = checkpoint.restore_state(model, arrays)
+    c2 = checkpoint.restore_contacts(solver, arrays)
+    b2 = checkpoint.restore_bonds(model, arrays, bonds.params)
+    solver.advance(s2, c2, b2, 50)
+    assert c2.pairs().tolist() == c.pairs().tolist()
+    np.testing.assert_array_equal(s2.x.numpy(), state.x.numpy())
+    np.testing.assert_array_equal(s2.v.numpy(), state.v.numpy())
+    serial = dw.Solver(model, dt=2e-5)
+    c3 = checkpoint.restore_contacts(serial, arrays)
+    assert c3.half == 1 and (c3.numpy_lists()[1][np.arange(c3.capacity)[None, :] < c3.numpy_lists()[0][:, None]]
+                             > np.repeat(np.arange(model.particle_count), c3.numpy_lists()[0])).all()
+
+
 def test_threads_are_a_cpu_option_with_valid_counts():
     from dem_warp.errors import ConfigError
     b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
@@ -99,7 +181,7 @@ def test_threads_are_a_cpu_option_with_valid_counts():
     with pytest.raises(ConfigError, match="threads"):
         dw.Solver(model, dt=1e-6, threads=0)
     with pytest.raises(ConfigError, match="slices"):
-        dw.Solver(model, dt=1e-6, threads=4, slices=2)
+        dw.Solver(model, dt=1e-6, threads=4, slices=2, layout="full")
     with pytest.raises(ConfigError, match="layout"):
         dw.Solver(model, dt=1e-6, threads=2, layout="diagonal")
 
@@ -122,3 +204,33 @@ def test_runs_with_threads_from_the_cli_give_the_same_bits(tiny_prepared, tmp_pa
         outs.append(xr.open_dataset(out))
     for k in outs[0].data_vars:
         np.testing.assert_array_equal(outs[0][k].values, outs[1][k].values, err_msg=k)
+
+
+def test_slab_build_carries_the_history_of_a_pair_turned_round():
+    """A contact whose particles swap slabs between two builds moves from one's row to the other's; the
+    build finds its tangential history in the old row and negates it (xi_ji = -xi_ij), as the full list's
+    two directions hold it."""
+    b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
+    b.add_particles([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]], R, "s")
+    model = b.finalize("cpu")
+    solver = dw.Solver(model, dt=1e-6, threads=2, layout="slab")
+    state = model.state()
+    c = solver.contacts(state)
+    w = c.slab_width
+    edge = 10 * w  # a slab boundary; particle 2 far below fixes slab 0
+
+    def place(xa, xb):
+        state.x.assign(np.array([[xa, 0, 0], [xb, 0, 0], [0, 0, 0]], np.float32))
+        c.rebuild(state, solver.probes)
+        cnt, idx, sh = c.numpy_lists()
+        return c.slab.numpy(), {(i, int(idx[i, k])): sh[i, k] for i in range(3) for k in range(cnt[i])}
+
+    slab, rows = place(edge - 0.9 * R, edge + 0.9 * R)
+    assert slab[0] < slab[1] and list(rows) == [(0, 1)]
+    xi = np.array([1e-5, -2e-5, 3e-6], np.float32)
+    cnt, idx, sh = c.numpy_lists()
+    sh[0, 0] = xi
+    c.load_lists(cnt, idx, sh)
+    slab, rows = place(edge + 0.9 * R, edge - 0.9 * R)  # the two swap sides: particle 1 is now the lower
+    assert slab[1] < slab[0] and list(rows) == [(1, 0)]
+    np.testing.assert_array_equal(rows[(1, 0)], -xi)

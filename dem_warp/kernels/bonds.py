@@ -21,6 +21,9 @@ def bond_kernel(
     t_out: wp.array(dtype=wp.vec3),
     load_out: wp.array(dtype=float),
     probes: Probes,
+    order: wp.array(dtype=int),
+    use_order: int,
+    slab: wp.array(dtype=int),
     n_items: int,
     offset: int,
     chunk: int,
@@ -29,15 +32,23 @@ def bond_kernel(
 ):
     """Update each bond; write its force and end torques (direct = 0: the force
     kernel gathers them), or add them to both particles (direct = 1: the CPU,
-    serial and so deterministic; the outputs were zeroed before)."""
+    serial and so deterministic; the outputs were zeroed before).  use_order = 1
+    (the threaded slab layout): work item t is bond order[t], its probe sums
+    into the row of its lower slab."""
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for b in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        b = t
+        if use_order != 0:
+            b = order[t]
         if bonds.active[b] == 0:
             continue
         i = bonds.i[b]
         j = bonds.j[b]
+        row = int(0)
+        if use_order != 0:
+            row = wp.min(slab[i], slab[j])
         d = x[j] - x[i]
         dist = wp.length(d)
         n = d / dist
@@ -76,10 +87,10 @@ def bond_kernel(
                 if probes.count > 0:
                     pi = probes.particle_probe[i]
                     if pi >= 0:
-                        wp.atomic_add(probes.moment_impulse, pi, wp.outer(li * n, f_i) * dt)
+                        wp.atomic_add(probes.moment_impulse, row * probes.count + pi, wp.outer(li * n, f_i) * dt)
                     pj = probes.particle_probe[j]
                     if pj >= 0:
-                        wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, f_i) * dt)
+                        wp.atomic_add(probes.moment_impulse, row * probes.count + pj, wp.outer(lj * n, f_i) * dt)
         else:
             bonds.force_i[b] = f_i
             bonds.torque_i[b] = t_i
@@ -104,10 +115,13 @@ def bonded_pair(bonds: BondList, i: int, j: int):
     return found
 
 
-def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim, start=0, end=None, broken_slot=0):
+def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim, start=0, end=None, broken_slot=0,
+                 order=None, slab=None):
     """bond_kernel over the bonds [start, end) of ``bonds`` (Bonds; default all): forces into
-    state.f/torque/load when ``direct``; a bond that breaks counts into bonds.data.broken_count[broken_slot]."""
+    state.f/torque/load when ``direct``; a bond that breaks counts into bonds.data.broken_count[broken_slot].
+    ``order`` and ``slab`` (the slab layout): the bonds order[start:end], probe sums in the rows of the slabs."""
     launch(bond_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, radius=model.particles.radius,
            bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, f_out=state.f, t_out=state.torque,
-           load_out=state.load, probes=probes, n_items=bonds.count if end is None else end, offset=start,
-           chunk=chunk, halt=halt, broken_slot=broken_slot)
+           load_out=state.load, probes=probes, order=bonds.data.i if order is None else order,
+           use_order=int(order is not None), slab=bonds.data.i if slab is None else slab,
+           n_items=bonds.count if end is None else end, offset=start, chunk=chunk, halt=halt, broken_slot=broken_slot)

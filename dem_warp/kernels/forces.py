@@ -18,11 +18,12 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                   contact_bonded: int, probes: Probes, probe: int, dt: float, f_out: wp.array(dtype=wp.vec3),
                   t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
                   half: int, n_end: int, fr_out: wp.array(dtype=wp.vec3), tr_out: wp.array(dtype=wp.vec3),
-                  rr_out: wp.array(dtype=float), lr_out: wp.array(dtype=float),
+                  rr_out: wp.array(dtype=float), lr_out: wp.array(dtype=float), row: int,
                   f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
-    order as a single loop, so the bits do not change); with half = 1 the reactions go to j by atomics: into
-    the outputs when j < n_end, else into the reaction buffers *r_out (a threaded step's cross-slice sums)."""
+    order as a single loop, so the bits do not change); with half != 0 the reactions go to j by atomics: into
+    the outputs when j < n_end, else into the reaction buffers *r_out (a threaded step's cross-slice sums);
+    a probe's share of j's moment into the probe sums' row ``row`` (a slab's, in the slab layout; else 0)."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -74,7 +75,7 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                 if probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
-                        wp.atomic_add(probes.moment_impulse, pj, wp.outer(lj * n, fc) * dt)
+                        wp.atomic_add(probes.moment_impulse, row * probes.count + pj, wp.outer(lj * n, fc) * dt)
         else:
             nbr.shear[slot] = wp.vec3(0.0)
 
@@ -85,9 +86,10 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
 def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int,
                   x_comp: wp.array(dtype=wp.vec3), pairs: wp.array(dtype=PairParams), material_count: int, walls: Walls,
                   wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int, dt: float,
-                  f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
+                  row: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's contacts with the walls (one per wall: the closest point of its mesh, the overlap in
-    float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls."""
+    float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls'
+    sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0)."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -129,14 +131,15 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                     if probe >= 0:
                         sig += wp.outer(dist * n, fc)
                     # reaction on the wall, torque about its (moving) frame origin
-                    wp.atomic_add(walls.force, w, -fc)
-                    wp.atomic_add(walls.torque, w, wp.cross(c, -fc))
-                    wp.atomic_add(walls.impulse, w, -fc * dt)
+                    wr = row * walls.count + w
+                    wp.atomic_add(walls.force, wr, -fc)
+                    wp.atomic_add(walls.torque, wr, wp.cross(c, -fc))
+                    wp.atomic_add(walls.impulse, wr, -fc * dt)
                     sn = walls.sense_normal[w]
                     if wp.length_sq(sn) > 0.0:
                         # contact on the sensing face: particle lies outside it along sn
                         if wp.dot(-n, sn) > 0.7071:
-                            wp.atomic_add(walls.face_impulse, w, wp.dot(fc, sn) * dt)
+                            wp.atomic_add(walls.face_impulse, wr, wp.dot(fc, sn) * dt)
         if touching == 0:
             wall_shear[hslot] = wp.vec3(0.0)
 
@@ -203,6 +206,9 @@ def force_kernel(
     rr_out: wp.array(dtype=float),
     lr_out: wp.array(dtype=float),
     half: int,
+    order: wp.array(dtype=int),
+    use_order: int,
+    slab: wp.array(dtype=int),
     n_items: int,
     offset: int,
     chunk: int,
@@ -214,12 +220,23 @@ def force_kernel(
     forces (GPU: no atomics, deterministic).  half = 1: the list holds each
     pair once (j > i) and the pair's reaction is added to j (the CPU, which
     runs the threads one after another, so the sum is still deterministic);
-    the outputs must then be zeroed before the launch.
+    the outputs must then be zeroed before the launch.  use_order = 1 (the
+    threaded slab layout, half = 2): work item t is particle order[t], every
+    reaction goes to the outputs, and the walls' and probes' sums to the row of
+    the particle's slab.
     """
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+    n_end = n_items
+    if use_order != 0:
+        n_end = 2147483647
+    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        i = t
+        row = int(0)
+        if use_order != 0:
+            i = order[t]
+            row = slab[i]
         xi = x[i]
         vi = v[i]
         wi = omega[i]
@@ -238,15 +255,15 @@ def force_kernel(
         # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
         f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
                                                material_count, nbr, bonds, contact_bonded, probes, probe, dt, f_out,
-                                               t_out, roll_out, load_out, half, n_items, fr_out, tr_out, rr_out,
-                                               lr_out, f, tq, roll, load, sig)
+                                               t_out, roll_out, load_out, half, n_end, fr_out, tr_out, rr_out,
+                                               lr_out, row, f, tq, roll, load, sig)
         f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
-                                               wall_shear, wall_mask, probe, dt, f, tq, roll, load, sig)
+                                               wall_shear, wall_mask, probe, dt, row, f, tq, roll, load, sig)
         if use_bonds != 0:
             f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, f, tq, load, sig)
 
         if probe >= 0:
-            wp.atomic_add(probes.moment_impulse, probe, sig * dt)
+            wp.atomic_add(probes.moment_impulse, row * probes.count + probe, sig * dt)
         if half != 0:
             wp.atomic_add(f_out, i, f)
             wp.atomic_add(t_out, i, tq)
@@ -263,11 +280,12 @@ def force_kernel(
 
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
-                  start=0, end=None, walls=None, react=None):
+                  start=0, end=None, walls=None, react=None, order=None):
     """force_kernel: contact, wall and (use_bonds) gathered bond forces on the particles [start, end) (default
     all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data); with the
     half list, reactions on particles >= end into ``react`` = (f, torque, rolling, load) buffers (default the
-    state's own: a serial step has none beyond its end)."""
+    state's own: a serial step has none beyond its end).  ``order`` (the slab layout): the particles
+    order[start:end] instead, the walls' and probes' sums into the rows of their slabs (contacts.slab)."""
     fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
     launch(force_kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
@@ -276,7 +294,9 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
            wall_shear=contacts.wall_shear,
            wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds, contact_bonded=contact_bonded,
            probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
-           fr_out=fr, tr_out=tr, rr_out=rr, lr_out=lr, half=half, n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
+           fr_out=fr, tr_out=tr, rr_out=rr, lr_out=lr, half=half, order=contacts.slab if order is None else order,
+           use_order=int(order is not None), slab=contacts.slab,
+           n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
 
 
 @wp.kernel

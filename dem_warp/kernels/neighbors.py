@@ -48,11 +48,17 @@ def build_neighbors_kernel(
     overflow: wp.array(dtype=int),
     x_ref: wp.array(dtype=wp.vec3),
     half: int,
+    slab: wp.array(dtype=int),
     n_items: int,
     chunk: int,
 ):
     """Neighbours within R_i + R_j + skin from the 27 cells around each particle
-    (broadphase.CellGrid, cell >= query_radius); particles taken in cell order."""
+    (broadphase.CellGrid, cell >= query_radius); particles taken in cell order.
+
+    half = 0: both directions; 1: each pair once, j > i; 2: each pair once, in the row of the particle of
+    the lower slab (the same slab: j > i) -- the threaded CPU step's coloured layout.  A pair's tangential
+    history is carried over from i's old row, or (half = 2, where a particle that crossed a slab boundary
+    turns the pair round) from j's old row, negated (xi_ji = -xi_ij)."""
     tid = wp.tid()
     for t in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
         i = grid.sorted_ids[t]
@@ -67,16 +73,25 @@ def build_neighbors_kernel(
                     cell = cell_index(grid, ci[0] + dx, ci[1] + dy, ci[2] + dz)
                     for s in range(grid.cell_start[cell], grid.cell_start[cell + 1]):
                         j = grid.sorted_ids[s]
-                        if j != i and (half == 0 or j > i):
+                        take = j != i and (half == 0 or j > i)
+                        if half == 2:
+                            take = j != i and (slab[j] > slab[i] or (slab[j] == slab[i] and j > i))
+                        if take:
                             d = wp.length(x[j] - xi)
                             if d < ri + radius[j] + skin:
                                 if count < nbr_new.capacity:
                                     slot = nbr_slot(nbr_new, i, count)
                                     nbr_new.index[slot] = j
                                     xi_t = wp.vec3(0.0)
+                                    found = int(0)
                                     for k in range(n_old):
                                         if nbr_old.index[nbr_slot(nbr_old, i, k)] == j:
                                             xi_t = nbr_old.shear[nbr_slot(nbr_old, i, k)]
+                                            found = 1
+                                    if half == 2 and found == 0:
+                                        for k in range(nbr_old.count[j]):
+                                            if nbr_old.index[nbr_slot(nbr_old, j, k)] == i:
+                                                xi_t = -nbr_old.shear[nbr_slot(nbr_old, j, k)]
                                     nbr_new.shear[slot] = xi_t
                                 count += 1
         if count > nbr_new.capacity:
@@ -92,7 +107,7 @@ def launch_build_neighbors(contacts, state, model, *, old, new, dim):
     c = contacts
     launch(build_neighbors_kernel, dim, model.device, grid=c.grid.data, x=state.x, radius=model.particles.radius,
            query_radius=c.query_radius, skin=c.skin, nbr_old=old, nbr_new=new, overflow=c.overflow, x_ref=c.x_ref,
-           half=c.half, n_items=model.particle_count, chunk=c.chunk)
+           half=c.half, slab=c.slab, n_items=model.particle_count, chunk=c.chunk)
 
 
 def launch_copy_list(contacts, model, *, src, dst, dim):
