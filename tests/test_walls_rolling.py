@@ -194,3 +194,26 @@ def test_rolling_friction_holds_a_stopped_particle_whatever_its_rounding_spin(de
     K.launch_integrate(state, model, c, damping=0.0, dt=solver.dt, chunk=solver.chunk, halt=solver._no_halt, dim=1)
     w = state.omega.numpy()[0]
     assert w[2] == pytest.approx(1.5, rel=1e-4) and abs(w[0]) < 1e-4 and abs(w[1]) < 1e-4
+
+
+def test_wall_history_is_cleared_once_the_wall_is_out_of_reach(device):
+    """A sphere sliding on a floor builds a tangential history; lifted far above it, the next build drops
+    the floor from its candidates and zeroes that history (the force kernel writes only candidates' history):
+    |xi| = 0 exactly, as before a first contact."""
+    r = 0.01
+    b = builder({"s": SOFT}, {("s", "s"): (0.3, 0.5, 0.1)}, gravity=(0.0, 0.0, -G))
+    floor(b, "s", size=2.0, z=0.0)
+    b.add_particles([[1.0, 1.0, r - 1e-5]], r, "s", velocity=[[0.01, 0.0, 0.0]])
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=0.05 * model.rayleigh_time_step())
+    c = solver.contacts(state)
+    for _ in range(50):
+        solver.step(state, c)
+    assert np.linalg.norm(c.wall_shear.numpy()[0]) > 0  # sliding: a history exists
+    x = state.x.numpy()
+    x[0, 2] = 0.5  # far out of the floor's reach
+    state.x.assign(x)
+    solver.rebuild(state, c)
+    assert c.wall_mask.numpy()[0] == 0
+    assert np.all(c.wall_shear.numpy()[0] == 0.0)

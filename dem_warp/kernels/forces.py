@@ -140,8 +140,8 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                         # contact on the sensing face: particle lies outside it along sn
                         if wp.dot(-n, sn) > 0.7071:
                             wp.atomic_add(walls.face_impulse, wr, wp.dot(fc, sn) * dt)
-        if touching == 0:
-            wall_shear[hslot] = wp.vec3(0.0)
+            if touching == 0:  # a candidate not touching (the history of the others was zeroed at the build)
+                wall_shear[hslot] = wp.vec3(0.0)
 
     return f, tq, roll, load, sig
 

@@ -44,14 +44,18 @@ def wall_mask_kernel(
     margin: float,
     mask: wp.array(dtype=int),
     offset_ref: wp.array(dtype=wp.vec3),
+    wall_shear: wp.array(dtype=wp.vec3),
 ):
-    """Bit w of mask[i] set when wall w lies within radius + margin of particle i."""
+    """Bit w of mask[i] set when wall w lies within radius + margin of particle i; the tangential history
+    of a wall out of reach is zeroed here, once a build (the force kernel then writes only the candidates')."""
     i = wp.tid()
     bits = int(0)
     for w in range(walls.count):
         q = wp.mesh_query_point_no_sign(walls.mesh[w], x[i] - walls.offset[w], radius[i] + margin)
         if q.result:
             bits = bits | (1 << w)
+        else:
+            wall_shear[i * walls.count + w] = wp.vec3(0.0)
     mask[i] = bits
     if i < walls.count:
         offset_ref[i] = walls.offset[i]
@@ -103,4 +107,5 @@ def launch_wall_kinematics(state, model, contacts, *, half_wall_skin, clear_forc
 def launch_wall_mask(state, model, contacts, *, margin):
     """wall_mask_kernel: which walls each particle may touch until the next build (within margin [m])."""
     launch(wall_mask_kernel, model.particle_count, model.device, x=state.x, radius=model.particles.radius,
-           walls=model.wall_data, margin=margin, mask=contacts.wall_mask, offset_ref=contacts.wall_offset_ref)
+           walls=model.wall_data, margin=margin, mask=contacts.wall_mask, offset_ref=contacts.wall_offset_ref,
+           wall_shear=contacts.wall_shear)
