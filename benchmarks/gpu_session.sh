@@ -72,7 +72,10 @@ case "${1:-all}" in
        timeout "${T_TESTS:-150}" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_broadphase.py tests/test_graph.py 2>&1 \
          | tee "$OUT/tests_graph_cuda.log" | tail -4
        ( time timeout 60 python3 -m dem_warp.cli run scenes/quickstart.toml --device cuda:0 --no-progress \
-           --set sensor.enabled=false --out "$OUT/quick_cuda_nosensor.nc" ) 2>&1 | filt | tee "$OUT/quick_cuda_nosensor.log" | tail -3 ;;
+           --set sensor.enabled=false --out "$OUT/quick_cuda_nosensor.nc" ) 2>&1 | filt | tee "$OUT/quick_cuda_nosensor.log" | tail -3
+       timeout 60 python3 benchmarks/memory.py --device cuda:0 --n 1000000 2>&1 | filt | tee "$OUT/memory_gpu.txt"
+       timeout 90 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 300 --repeat 3 --warmup 30 \
+         --order both 2>&1 | filt | tee "$OUT/bench_gpu.txt" ;;
   design)  # $DESIGN_SET: overrides (e.g. the dt); $DESIGN_T: time cap [s]
        ( time timeout "${DESIGN_T:-480}" python3 -m dem_warp.cli sweep scenes/study.toml --device cuda:0 --no-progress \
            --resume ${DESIGN_SET:-} ) 2>&1 | filt | tee "$OUT/design.log" | tail -40
