@@ -26,10 +26,23 @@ def _scene_args(p):
                         "applied before --set")
     p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--threads", type=int, default=None,
-                   help="CPU threads of each step (the coloured slab layout: bit-identical for any count; on 2 "
-                        "cores 1.1-1.25x the default serial step at 25 k particles, slower on small beds: "
-                        "BENCHMARKS.md)")
+    p.add_argument("--threads", type=_threads, default="auto",
+                   help="CPU threads of each step: auto (default: every core for beds of 50 k particles or more, "
+                        "the serial step below), N (the coloured slab layout: bit-identical for any N), or 0 "
+                        "(the serial step); 1.2-1.4x the serial step on 2 cores at 200-400 k (BENCHMARKS.md)")
+
+
+def _threads(text: str):
+    """--threads: "auto" or a count >= 0 (0: the serial step)."""
+    if text == "auto":
+        return "auto"
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"--threads = {text!r}: give auto, 0 (serial) or a number of threads")
+    return n
 
 
 def _init_warp(quiet_cuda: bool):
@@ -105,7 +118,7 @@ def main(argv=None):
     p.add_argument("--workers", default=None, help="run each trial's conditions on a local dask.distributed cluster "
                                                    "of N worker processes, or 'gpu': one per visible GPU")
     p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
-    p.add_argument("--threads", type=int, default=None, help="CPU threads of each run's step (as for run)")
+    p.add_argument("--threads", type=_threads, default="auto", help="CPU threads of each run's step (as for run)")
     p = sub.add_parser("analyze", help="tables and figures from run files")
     p.add_argument("runs", nargs="+", help="netCDF run files or folders")
     p.add_argument("--out", required=True, help="output folder")

@@ -100,8 +100,14 @@ def _local_cluster(workers, device):
     n = int(workers)
     if n < 1:
         raise ConfigError("--workers", workers, "a positive number of worker processes, or gpu")
+    import os
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count() or 1
+    # threads = "auto" in each worker: the machine's cores divided between the workers, not each taking all
     return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                        silence_logs=logging.WARNING)
+                        silence_logs=logging.WARNING, env={"DEM_WARP_CORES": str(max(1, cores // n))})
 
 
 def _bar(total, enabled):

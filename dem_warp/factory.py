@@ -294,7 +294,7 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=
 
 
 def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=print,
-            threads: int | None = None) -> Path:
+            threads: int | str | None = None) -> Path:
     """Build and save the 0-moment state of ``cfg``'s soil depth; returns the file path.  ``threads``: CPU
     threads of each step (Solver(threads=...); None: the default serial step)."""
     device = wp.get_device(device)

@@ -63,10 +63,11 @@ class Run:
     """A vibration run; ``execute()`` returns the output path."""
 
     def __init__(self, cfg: SceneConfig, device=None, *, out: Path | None = None, progress=True, log=None,
-                 threads: int | None = None):
+                 threads: int | str | None = None):
         self.cfg = cfg
         self.threads = threads
-        """CPU threads of each step (Solver(threads=...); None: the default serial step)."""
+        """CPU threads of each step (Solver(threads=...): None or 0 the serial step, "auto" every core for a
+        big bed -- a resume with "auto" keeps the checkpoint's layout, so it stays bit-exact)."""
         self.device = wp.get_device(device)
         self.out = Path(out) if out else default_output(cfg)
         self.ckpt = self.out.with_suffix(".ckpt.nc")
@@ -78,7 +79,7 @@ class Run:
         """Particles whose centres lie inside closed walls at the end of the run, per wall (count)."""
 
     # ------------------------------------------------------------------ setup
-    def _setup(self, arrays):
+    def _setup(self, arrays, resuming=False):
         cfg = self.cfg
         relax = cfg.time.sensor_relax_time if cfg.sensor.enabled else 0.0
         self.relax = relax
@@ -87,7 +88,11 @@ class Run:
         model = build_model(cfg, x, radius, self.device, moving=True, start_time=relax, sensor=cfg.sensor.enabled)
         self.model = model
         self.sampler = Sampler.from_scene(cfg, model)
-        self.solver = Solver(model, dt=cfg.dt, probes=self.sampler.probes, threads=self.threads)
+        threads = self.threads
+        if resuming and threads == "auto" and not self.device.is_cuda:
+            # continue in the layout the checkpoint was stepped in, so that a resume stays bit-exact
+            threads = "auto" if int(np.asarray(arrays.get("nbr_half", [1]))[0]) == 2 else None
+        self.solver = Solver(model, dt=cfg.dt, probes=self.sampler.probes, threads=threads)
         if cfg.soil.bonds is not None:
             self.solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
         self.bond_params = scene_bond_params(cfg)
@@ -172,7 +177,7 @@ class Run:
                 raise OutputError(f"{self.ckpt} belongs to a different scene/parameter set; remove it or rerun without --resume")
             self.removed = ck.removed_particles
             self.prepared_file = ck.prepared_file
-            self._setup(ck.arrays)
+            self._setup(ck.arrays, resuming=True)
             rec = ck.record
             sample = int(rec["sample"][0])
             self.log(f"run: resuming {self.out} from t = {self.state.t:.4f} s (sample {sample}/{self.n_samples})")

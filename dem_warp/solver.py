@@ -28,6 +28,27 @@ from .model import Model, State
 MAX_SLICES = 64
 """Most particle slices a threaded CPU step may use (Solver.slices)."""
 
+AUTO_THREADS_MIN_PARTICLES = 50_000
+"""Solver(threads="auto"): beds of at least this many particles step on every core; smaller ones serially
+(below it the threaded step's per-step Python outweighs the second core; BENCHMARKS.md)."""
+
+
+def auto_threads(model: Model) -> int | None:
+    """The threads "auto" gives ``model``: None (the serial step) on CUDA and below
+    AUTO_THREADS_MIN_PARTICLES; else the cores this process may use, or $DEM_WARP_CORES when set (the
+    sweep's worker processes share a machine's cores that way).  A bed stepped in threads gets the same
+    bits on any number of cores (the slab layout), so a run's numbers depend on its size, not the machine."""
+    import os
+    if model.device.is_cuda or model.particle_count < AUTO_THREADS_MIN_PARTICLES:
+        return None
+    env = os.environ.get("DEM_WARP_CORES", "")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
 
 class Bonds:
     """Parallel bonds: a flat list (each bond once) plus a per-particle CSR index."""
@@ -148,7 +169,7 @@ class Solver:
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
                  skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
-                 graph: bool | None = None, threads: int | None = None, slices: int = 8, layout: str = "slab"):
+                 graph: bool | None = None, threads: int | str | None = None, slices: int = 8, layout: str = "slab"):
         self.model = model
         dt_r = model.rayleigh_time_step()
         if dt is None:
@@ -185,6 +206,10 @@ class Solver:
         self._no_halt = wp.zeros(1, dtype=int, device=model.device)
         self.threads = None
         """CPU threads of a step (None: Warp's one); see _setup_threads."""
+        if threads == "auto":
+            threads = auto_threads(model)
+        elif threads == 0:
+            threads = None  # 0: the serial step, as None
         if threads is not None:
             self._setup_threads(threads, slices, layout)
 

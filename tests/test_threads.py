@@ -179,11 +179,40 @@ def test_threads_are_a_cpu_option_with_valid_counts():
     b.add_particles([[0.0, 0.0, 0.0]], R, "s")
     model = b.finalize("cpu")
     with pytest.raises(ConfigError, match="threads"):
-        dw.Solver(model, dt=1e-6, threads=0)
+        dw.Solver(model, dt=1e-6, threads=-1)
+    assert dw.Solver(model, dt=1e-6, threads=0).threads is None  # 0: the serial step
     with pytest.raises(ConfigError, match="slices"):
         dw.Solver(model, dt=1e-6, threads=4, slices=2, layout="full")
     with pytest.raises(ConfigError, match="layout"):
         dw.Solver(model, dt=1e-6, threads=2, layout="diagonal")
+
+
+def test_auto_threads_step_big_beds_on_every_core_and_small_ones_serially(monkeypatch):
+    """threads = "auto": below AUTO_THREADS_MIN_PARTICLES the serial step; at or above it every core the
+    process may use, or $DEM_WARP_CORES (how the sweep's workers share a machine) -- in the slab layout."""
+    import os
+
+    from dem_warp import solver as S
+    b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
+    b.add_particles(np.stack([np.arange(10) * 3 * R, np.zeros(10), np.zeros(10)], 1), R, "s")
+    model = b.finalize("cpu")
+    assert dw.Solver(model, dt=1e-6, threads="auto").threads is None
+    monkeypatch.setattr(S, "AUTO_THREADS_MIN_PARTICLES", 10)
+    monkeypatch.delenv("DEM_WARP_CORES", raising=False)
+    s = dw.Solver(model, dt=1e-6, threads="auto")
+    assert s.threads == len(os.sched_getaffinity(0)) and s.layout == "slab"
+    monkeypatch.setenv("DEM_WARP_CORES", "3")
+    assert dw.Solver(model, dt=1e-6, threads="auto").threads == 3
+
+
+def test_cli_threads_takes_auto_a_count_or_zero():
+    import argparse
+
+    from dem_warp.cli import _threads
+    assert _threads("auto") == "auto" and _threads("0") == 0 and _threads("4") == 4
+    for bad in ("-1", "two"):
+        with pytest.raises(argparse.ArgumentTypeError, match="--threads"):
+            _threads(bad)
 
 
 def test_runs_with_threads_from_the_cli_give_the_same_bits(tiny_prepared, tmp_path):
