@@ -1,6 +1,7 @@
 """Where a bonded 0-moment state really becomes unstable, against the bond stability bound.
 
     python scripts/stability_scan.py [SCENE] [--factors 0.9 1.0 1.1 1.25 1.5] [--steps 4000] [--device cpu]
+                                     [--threads auto|0|N]
 
 The scene's 0-moment state (prepared if missing) at rest, board still, stepped ``steps`` times at
 dt = factor x the bound of its bonds (Solver.bond_time_step_bound: the most bonded particle); the kinetic
@@ -21,7 +22,7 @@ from dem_warp.scenebuild import scene_bond_params
 from dem_warp.solver import Solver
 
 
-def scan(cfg, device, factors, steps, every=100):
+def scan(cfg, device, factors, steps, every=100, threads=None):
     path = prepared_path(cfg)
     if not path.exists():
         prepare(cfg, device, progress=False, log=print)
@@ -35,7 +36,7 @@ def scan(cfg, device, factors, steps, every=100):
         if dt > model.rayleigh_time_step():
             rows.append((dt, fac, math.nan, math.nan, math.nan, "above the Rayleigh step: not run"))
             continue
-        solver = Solver(model, dt=dt)
+        solver = Solver(model, dt=dt, threads=threads)
         solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
         state = checkpoint.restore_state(model, arrays)
         contacts = checkpoint.restore_contacts(solver, arrays)
@@ -69,9 +70,11 @@ def main():
     ap.add_argument("--steps", type=int, default=4000)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--threads", default="auto", help="CPU threads (auto, 0 = serial, N; as dem-warp run)")
     a = ap.parse_args()
     cfg = load_scene(a.scene, a.overrides)
-    bound, rows = scan(cfg, a.device, a.factors, a.steps)
+    threads = a.threads if a.threads == "auto" else int(a.threads)
+    bound, rows = scan(cfg, a.device, a.factors, a.steps, threads=threads)
     print(f"# {a.scene}: bond stability bound {bound:.4g} s; {a.steps} steps at rest on {a.device}")
     print("| dt [s] | dt / bound | max E_k [J] | last E_k [J] | last / first E_k | verdict |")
     print("|---|---|---|---|---|---|")
