@@ -8,7 +8,9 @@
 # b1: bench 100k + 1M, CUDA tests, quickstart on cuda:0 (one call, < 9 min)
 # check: CUDA tests (broadphase + graphs first), 1M bench graphs off/on, quickstart on cuda:0 from the
 #        carried CPU 0-moment state (carry "prepared"), < 8 min
-# check2: CUDA tests of graphs and broadphase (cold compile included), quickstart without sensor on cuda:0
+# check2: CUDA tests of graphs and broadphase (cold compile included), quickstart without sensor on cuda:0,
+#         memory per particle, the 1 M bench in both particle orders
+# check3: the shortest useful call: graph and broadphase tests on CUDA, memory, the 1 M bench (~5 min)
 # design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
 # stab: the full-scale bed's stability against its bond bound (scripts/stability_scan.py)
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
@@ -76,6 +78,12 @@ case "${1:-all}" in
        timeout 60 python3 benchmarks/memory.py --device cuda:0 --n 1000000 2>&1 | filt | tee "$OUT/memory_gpu.txt"
        timeout 90 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 300 --repeat 3 --warmup 30 \
          --order both 2>&1 | filt | tee "$OUT/bench_gpu.txt" ;;
+  check3)  # the shortest useful call (~5 min): graph and broadphase tests on CUDA, memory, the 1 M bench
+       timeout "${T_TESTS:-150}" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_broadphase.py tests/test_graph.py 2>&1 \
+         | tee "$OUT/tests_graph_cuda.log" | tail -4
+       timeout 40 python3 benchmarks/memory.py --device cuda:0 --n 1000000 2>&1 | filt | tee "$OUT/memory_gpu.txt"
+       timeout 80 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 300 --repeat 3 --warmup 30 2>&1 \
+         | filt | tee "$OUT/bench_gpu.txt" ;;
   design)  # $DESIGN_SET: overrides (e.g. the dt); $DESIGN_T: time cap [s]
        ( time timeout "${DESIGN_T:-480}" python3 -m dem_warp.cli sweep scenes/study.toml --device cuda:0 --no-progress \
            --resume ${DESIGN_SET:-} ) 2>&1 | filt | tee "$OUT/design.log" | tail -40
