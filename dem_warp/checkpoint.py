@@ -147,7 +147,9 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
         from .contacts import slab_width, slabs
         slab = slabs(np.asarray(arrays["x_ref"], np.float32).reshape(-1, 3),
                      slab_width(m, float(np.asarray(arrays["skin"])[0])))[0]
-    if half != solver.half:
+    if half != solver.half or (slab is not None and not _slab_oriented(arrays, slab)):
+        # (a slab list whose particles were renumbered or removed, checkpoint.subset, may no longer follow
+        # the slabs numbered from its positions: turned to them, or two threads could write one particle)
         arrays = convert_layout(arrays, solver.half, slab)
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
     c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap, half=solver.half, slot_major=solver.slot_major,
@@ -227,6 +229,18 @@ def subset(arrays: dict, keep: np.ndarray) -> dict:
         for k in ("bond_fn", "bond_ft", "bond_mn", "bond_mt", "bond_active"):
             out[k] = np.asarray(arrays[k])[ok]
     return out
+
+
+def _slab_oriented(arrays: dict, slab: np.ndarray) -> bool:
+    """Every entry of the stored list lies in the row of its pair's lower-slab particle (the same slab:
+    the lower index), as the slab layout needs."""
+    n = len(np.asarray(arrays["nbr_count"]))
+    cap = int(np.asarray(arrays["nbr_capacity"])[0])
+    cnt = np.asarray(arrays["nbr_count"])
+    idx = np.asarray(arrays["nbr_index"]).reshape(n, cap)
+    ii = np.repeat(np.arange(n), cnt)
+    jj = idx[np.arange(cap)[None, :] < cnt[:, None]]
+    return bool(np.all((slab[jj] > slab[ii]) | ((slab[jj] == slab[ii]) & (jj > ii))))
 
 
 def convert_layout(arrays: dict, half: int, slab: np.ndarray | None = None) -> dict:

@@ -106,10 +106,12 @@ def test_slab_layout_equals_the_serial_half_list_step_to_rounding():
     assert not np.array_equal(thr["f"], ser["f"])  # another order of additions: the comparison is not trivial
 
 
-def _slab_bed(threads):
+def _slab_bed(threads, reverse=False):
     b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
     rng = np.random.default_rng(3)
     g = np.stack(np.meshgrid(np.arange(20), np.arange(4), np.arange(4), indexing="ij"), -1).reshape(-1, 3)
+    if reverse:  # numbered against x: within a slab a higher index may lie lower
+        g[:, 0] = 19 - g[:, 0]
     b.add_particles(g * 2.0 * R * 0.999 + rng.uniform(0, 0.02 * R, g.shape), R, "s")
     model = b.finalize("cpu")
     solver = dw.Solver(model, dt=2e-5, threads=threads, layout="slab")
@@ -263,3 +265,37 @@ def test_slab_build_carries_the_history_of_a_pair_turned_round():
     slab, rows = place(edge + 0.9 * R, edge - 0.9 * R)  # the two swap sides: particle 1 is now the lower
     assert slab[1] < slab[0] and list(rows) == [(1, 0)]
     np.testing.assert_array_equal(rows[(1, 0)], -xi)
+
+
+def test_slab_list_restored_after_particles_are_removed_follows_the_new_slabs():
+    """checkpoint.subset (the sensor's cavity) removes particles, so the slabs numbered again from the rest
+    may cut elsewhere: a pair once within one slab (in its lower index's row) may now span two with the
+    higher index in the lower slab.  The restored list is turned to the new slabs (every entry in its
+    lower-slab row), keeping the pairs and their history (xi_ji = -xi_ij)."""
+    from dem_warp import checkpoint
+    from dem_warp.checkpoint import _slab_oriented
+    from dem_warp.contacts import slabs
+    model, state, solver, c, bonds = _slab_bed(2, reverse=True)
+    solver.advance(state, c, bonds, 30)
+    arrays = checkpoint.collect(state, c, bonds)
+    x = np.asarray(arrays["x_ref"]).reshape(-1, 3)
+    keep = x[:, 0] > x[:, 0].min() + R  # the first layer out: every slab boundary moves by 2 R
+    sub = checkpoint.subset(arrays, keep)
+    sl = slabs(np.asarray(sub["x_ref"]).reshape(-1, 3), c.slab_width)[0]
+    assert not _slab_oriented(sub, sl)  # the case this guards against does arise
+    b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
+    b.add_particles(np.asarray(sub["x"]).reshape(-1, 3), R, "s")
+    m2 = b.finalize("cpu")
+    s2 = dw.Solver(m2, dt=2e-5, threads=2, layout="slab")
+    c2 = checkpoint.restore_contacts(s2, sub)
+    cnt, idx, sh = c2.numpy_lists()
+    restored = {(i, int(idx[i, k])): sh[i, k] for i in range(len(cnt)) for k in range(cnt[i])}
+    assert _slab_oriented({"nbr_count": cnt, "nbr_capacity": [c2.capacity], "nbr_index": idx.ravel()}, c2.slab.numpy())
+    cnt0 = np.asarray(sub["nbr_count"])
+    idx0 = np.asarray(sub["nbr_index"]).reshape(len(cnt0), -1)
+    sh0 = np.asarray(sub["nbr_shear"]).reshape(len(cnt0), idx0.shape[1], 3)
+    for i in range(len(cnt0)):
+        for k in range(cnt0[i]):
+            j = int(idx0[i, k])
+            got = restored[(i, j)] if (i, j) in restored else -restored[(j, i)]
+            np.testing.assert_array_equal(got, sh0[i, k])
