@@ -132,7 +132,7 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
         xn, rn = lattice(cfg, rng, (lo, hi)) if hi > lo else (np.zeros((0, 3)), np.zeros(0))
         x = np.vstack([x, xn])
         radius = np.concatenate([radius, rn])
-        v = np.vstack([v, rng.normal(0, 0.01, xn.shape)])
+        v = np.vstack([v, rng.normal(0, cfg.prepare.fill_speed, xn.shape)])
         top = float(np.max(x[:, 2] + radius))
         pv, pt = geometry.plate([0.5 * L[0], 0.5 * L[1], top + 0.5 * rmax], [0.5 * L[0], 0, 0], [0, 0.5 * L[1], 0])
         plate = Wall("compaction_plate", pv, pt, cfg.board.material)
@@ -262,7 +262,7 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=
     else:
         x, radius = lattice(cfg, rng)
         log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
-        vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
+        vel = rng.normal(0, cfg.prepare.fill_speed, x.shape)  # the bed forgets its lattice (docs/scene.md)
         model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
         solver = Solver(model, dt=cfg.settle_dt, threads=threads)
         state = model.state()

@@ -136,6 +136,10 @@ class PrepareConfig:
     """Settling ends once the rms particle speed falls below this [m/s]."""
     overfill: float = q("", 1.2)
     """Initial column height / fill height [-]."""
+    fill_speed: float = q("m/s", 1.0)
+    """Standard deviation of each velocity component the fill lattice's particles start with [m/s]: enough
+    to make the settling bed forget its lattice (at 0.01 m/s a bed with the study's friction settles as the
+    lattice's columns stacked; docs/scene.md)."""
     relax_time: float = q("s", 0.1)
     """Relaxation after striking off the surplus [s]."""
     dt_factor: float = q("", 1.0)
@@ -622,6 +626,7 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     check_range("prepare.overfill", pp.overfill, 1.0, 3.0)
     check_range("prepare.dt_factor", pp.dt_factor, 0.1, 5.0)
     check_range("prepare.velocity_threshold", pp.velocity_threshold, 0.0, lo_open=True)
+    check_range("prepare.fill_speed", pp.fill_speed, 0.0)
     if c.output.snapshot_cycle >= 0:
         ncyc = t.duration * bd.frequency
         if c.output.snapshot_cycle + 1 > ncyc:

@@ -191,3 +191,28 @@ def test_prepare_with_compaction_presses_every_layer_to_the_target(tmp_path):
     _, sattrs = checkpoint.load(settled_path(cfg))
     assert sattrs["compaction_pressure"] == 5e3 and sattrs["compaction_layer"] == 0.02
     assert cfg.settle_key() != tiny(tmp_path).settle_key()  # a compacted bed is another bed
+
+
+def _in_column_fraction(cfg, x):
+    """Share of particles within 0.1 R of the x and y of a fill-lattice column (spacing 2.04 R_max)."""
+    rmax = cfg.soil.radius * (1 + cfg.soil.radius_spread)
+    s, o = 2.04 * rmax, 1.02 * rmax
+    d = (x[:, :2] - o) / s
+    return float(np.mean(np.all(np.abs(d - np.round(d)) * s < 0.1 * cfg.soil.radius, axis=1)))
+
+
+@pytest.mark.parametrize("fill_speed, forgets", [("0.01", False), ("1.0", True)])
+def test_the_settled_bed_forgets_its_fill_lattice(tmp_path, fill_speed, forgets):
+    """With the study's friction and rolling friction a lattice filled nearly at rest settles as its own
+    columns stacked (most particles within 0.1 R of their column, 2 contacts each); with the default
+    prepare.fill_speed (1 m/s a component) the bed forgets the lattice: a share near what a random packing
+    gives (a random offset lies within 0.1 R of a column in x and y with probability (0.1/1.02)^2 ~ 1 %;
+    allowed up to 25 % for the walls' order) and more than 3 touching neighbours a particle."""
+    cfg = tiny(tmp_path, [f"prepare.fill_speed={fill_speed}", "prepare.settle_time=0.5"])
+    path = prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    arrays, attrs = checkpoint.load(path)
+    share = _in_column_fraction(cfg, np.asarray(arrays["x"], float))
+    if forgets:
+        assert share < 0.25 and attrs["coordination_number"] > 3.0, (share, attrs["coordination_number"])
+    else:
+        assert share > 0.6, share
