@@ -137,9 +137,10 @@ class PrepareConfig:
     overfill: float = q("", 1.2)
     """Initial column height / fill height [-]."""
     fill_speed: float = q("m/s", 1.0)
-    """Standard deviation of each velocity component the fill lattice's particles start with [m/s]: enough
-    to make the settling bed forget its lattice (at 0.01 m/s a bed with the study's friction settles as the
-    lattice's columns stacked; docs/scene.md)."""
+    """Standard deviation of each horizontal velocity component the fill lattice's particles start with
+    [m/s] (sideways only, so none is thrown out of the bin): enough to make the settling bed forget its
+    lattice (at 0.01 m/s a bed with the study's friction settles as the lattice's columns stacked;
+    docs/scene.md)."""
     relax_time: float = q("s", 0.1)
     """Relaxation after striking off the surplus [s]."""
     dt_factor: float = q("", 1.0)
