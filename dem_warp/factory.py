@@ -6,7 +6,7 @@ soil depth; every run of that depth starts from it.  Steps:
 1. fill a column of height ``overfill x fill_height`` with a jittered
    simple-cubic lattice (spacing 2.04 R_max), leaving out the board's volume;
 2. settle under gravity (no bonds; step ``dt_factor x dt``), the particles starting with random
-   sideways velocities (``prepare.fill_speed`` a component, so the bed forgets its lattice), until the rms
+   velocities (0.01 m/s, plus ``prepare.fill_speed`` sideways so the bed forgets its lattice), until the rms
    speed falls below ``velocity_threshold`` or ``settle_time`` has passed;
 3. strike off every particle whose top lies above the fill height;
 4. relax for ``relax_time`` at the run's dt, then form bonds between all
@@ -133,7 +133,10 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
         xn, rn = lattice(cfg, rng, (lo, hi)) if hi > lo else (np.zeros((0, 3)), np.zeros(0))
         x = np.vstack([x, xn])
         radius = np.concatenate([radius, rn])
-        v = np.vstack([v, rng.normal(0, cfg.prepare.fill_speed, xn.shape) * [1.0, 1.0, 0.0]])  # sideways
+        vn = rng.normal(0, 0.01, xn.shape)
+        if cfg.prepare.fill_speed > 0:  # sideways: the bed forgets its lattice (docs/scene.md)
+            vn = vn + rng.normal(0, cfg.prepare.fill_speed, xn.shape) * [1.0, 1.0, 0.0]
+        v = np.vstack([v, vn])
         top = float(np.max(x[:, 2] + radius))
         pv, pt = geometry.plate([0.5 * L[0], 0.5 * L[1], top + 0.5 * rmax], [0.5 * L[0], 0, 0], [0, 0.5 * L[1], 0])
         plate = Wall("compaction_plate", pv, pt, cfg.board.material)
@@ -263,7 +266,9 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=
     else:
         x, radius = lattice(cfg, rng)
         log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
-        vel = rng.normal(0, cfg.prepare.fill_speed, x.shape) * [1.0, 1.0, 0.0]  # sideways: the bed forgets its lattice
+        vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
+        if cfg.prepare.fill_speed > 0:  # sideways: the bed forgets its lattice (docs/scene.md)
+            vel = vel + rng.normal(0, cfg.prepare.fill_speed, x.shape) * [1.0, 1.0, 0.0]
         model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
         solver = Solver(model, dt=cfg.settle_dt, threads=threads)
         state = model.state()

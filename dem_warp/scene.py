@@ -136,11 +136,11 @@ class PrepareConfig:
     """Settling ends once the rms particle speed falls below this [m/s]."""
     overfill: float = q("", 1.2)
     """Initial column height / fill height [-]."""
-    fill_speed: float = q("m/s", 1.0)
-    """Standard deviation of each horizontal velocity component the fill lattice's particles start with
-    [m/s] (sideways only, so none is thrown out of the bin): enough to make the settling bed forget its
-    lattice (at 0.01 m/s a bed with the study's friction settles as the lattice's columns stacked;
-    docs/scene.md)."""
+    fill_speed: float = q("m/s", 0.0)
+    """Standard deviation of each horizontal velocity component added to the fill lattice's particles' start
+    (0.01 m/s in all three) [m/s], sideways only so that none is thrown out of the bin.  1 m/s makes the
+    settling bed forget its lattice; 0 (the default, the earlier preparation) lets a bed with the study's
+    friction settle as the lattice's columns stacked (docs/scene.md).  scenes/study.toml sets 1 m/s."""
     relax_time: float = q("s", 0.1)
     """Relaxation after striking off the surplus [s]."""
     dt_factor: float = q("", 1.0)

@@ -201,11 +201,11 @@ def _in_column_fraction(cfg, x):
     return float(np.mean(np.all(np.abs(d - np.round(d)) * s < 0.1 * cfg.soil.radius, axis=1)))
 
 
-@pytest.mark.parametrize("fill_speed, forgets", [("0.01", False), ("1.0", True)])
+@pytest.mark.parametrize("fill_speed, forgets", [("0", False), ("1.0", True)])
 def test_the_settled_bed_forgets_its_fill_lattice(tmp_path, fill_speed, forgets):
     """With the study's friction and rolling friction a lattice filled nearly at rest settles as its own
-    columns stacked (most particles within 0.1 R of their column, 2 contacts each); with the default
-    prepare.fill_speed (1 m/s a component) the bed forgets the lattice: a share near what a random packing
+    columns stacked (most particles within 0.1 R of their column, 2 contacts each); with prepare.fill_speed
+    = 1 m/s (sideways, as scenes/study.toml sets it) the bed forgets the lattice: a share near what a random packing
     gives (a random offset lies within 0.1 R of a column in x and y with probability (0.1/1.02)^2 ~ 1 %;
     allowed up to 25 % for the walls' order) and more than 3 touching neighbours a particle."""
     cfg = tiny(tmp_path, [f"prepare.fill_speed={fill_speed}", "prepare.settle_time=0.5"])
