@@ -31,6 +31,7 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
         "x": state.x.numpy(), "v": state.v.numpy(), "omega": state.omega.numpy(),
         "x_comp": state.x_comp.numpy(), "v_comp": state.v_comp.numpy(), "f_ext": state.f_ext.numpy(),
         "time": state.time.numpy(), "step_count": np.array([state.step_count], dtype=np.int64),
+        "wall_offset": state.walls.offset.numpy(), "wall_velocity": state.walls.velocity.numpy(),
     }
     if contacts is not None:
         cnt, idx, sh = contacts.numpy_lists()  # particle-major [N, K] whatever the device's storage order
@@ -135,6 +136,11 @@ def restore_state(model: Model, arrays: dict) -> State:
         getattr(s, name).assign(wp.array(np.asarray(arrays[name], np.float32), dtype=wp.vec3, device=d))
     s.time.assign(wp.array(np.asarray(arrays["time"], np.float64), dtype=wp.float64, device=d))
     s.step_count = int(np.asarray(arrays["step_count"])[0])
+    # a free wall's pose is state (a prescribed wall's is recomputed from the time each step); written since
+    # free walls exist, and only where the walls are the same in number (the run adds the sensor last)
+    if "wall_offset" in arrays and len(np.asarray(arrays["wall_offset"])) == s.walls.offset.shape[0]:
+        s.walls.offset.assign(wp.array(np.asarray(arrays["wall_offset"], np.float32), dtype=wp.vec3, device=d))
+        s.walls.velocity.assign(wp.array(np.asarray(arrays["wall_velocity"], np.float32), dtype=wp.vec3, device=d))
     return s
 
 
@@ -201,7 +207,7 @@ def subset(arrays: dict, keep: np.ndarray) -> dict:
         a = np.asarray(a)
         if k in ("nbr_count", "nbr_index", "nbr_shear", "bond_pairs") or k.startswith("bond_"):
             continue
-        if a.ndim >= 1 and a.shape[0] == n and k not in ("time", "step_count"):
+        if a.ndim >= 1 and a.shape[0] == n and k not in ("time", "step_count", "wall_offset", "wall_velocity"):
             out[k] = a[keep]
     if "nbr_count" in arrays:
         cap = int(np.asarray(arrays["nbr_capacity"])[0])

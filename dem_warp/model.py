@@ -23,7 +23,7 @@ from .errors import ConfigError, check_range
 from .laws.normal import PairParams
 from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
 
-MOTIONS = {"fixed": 0, "sine": 1, "velocity": 2}
+MOTIONS = {"fixed": 0, "sine": 1, "velocity": 2, "free": 3}
 
 
 @dataclass
@@ -32,7 +32,9 @@ class Motion:
 
     kind "fixed"; "sine": x(t) = A dir sin(2 pi f t' + phi) - A dir sin(phi),
     t' = t - start_time (so the wall starts from its mesh pose);
-    "velocity": x(t) = velocity * t'.
+    "velocity": x(t) = velocity * t';
+    "free": a rigid body of ``mass`` that translates (no rotation) under the particles' force and gravity,
+    held at its mesh pose until start_time (symplectic Euler, kernels.walls.wall_free_kernel).
     """
 
     kind: str = "fixed"
@@ -48,10 +50,14 @@ class Motion:
     """Constant velocity [m/s] (kind "velocity")."""
     start_time: float = 0.0
     """Time at which the motion starts [s]."""
+    mass: float = 0.0
+    """Mass of a free wall [kg] (kind "free")."""
 
     def validate(self, key):
         if self.kind not in MOTIONS:
             raise ConfigError(f"{key}.kind", self.kind, f"one of {sorted(MOTIONS)}")
+        if self.kind == "free" and not (np.isfinite(self.mass) and self.mass > 0):
+            raise ConfigError(f"{key}.mass", self.mass, "a free wall's mass in kg, > 0")
         if self.kind == "sine":
             check_range(f"{key}.amplitude", self.amplitude, 0.0)
             check_range(f"{key}.frequency", self.frequency, 0.0, lo_open=True)
@@ -206,6 +212,9 @@ class Model:
         wd.frequency = arr([w.motion.frequency for w in self.walls], float, 0.0)
         wd.phase = arr([w.motion.phase for w in self.walls], float, 0.0)
         wd.start_time = arr([w.motion.start_time for w in self.walls], float, 0.0)
+        wd.inv_mass = arr([1.0 / w.motion.mass if w.motion.kind == "free" else 0.0 for w in self.walls], float, 0.0)
+        self.free_walls = any(w.motion.kind == "free" for w in self.walls)
+        """Whether any wall is a free rigid body (the step then integrates it: kernels.walls.launch_wall_free)."""
         sn = []
         for w in self.walls:
             s = np.zeros(3) if w.sense_normal is None else np.asarray(w.sense_normal, float)
@@ -333,6 +342,9 @@ class State:
         """Simulated time [s], shape [1]."""
         self.step_count = 0
         """Steps taken (host counter)."""
+        self.walls = model.wall_data
+        """The model's walls, whose ``offset`` [m] and ``velocity`` [m/s] (shape [W]) are state for a free wall
+        (Motion kind "free"): checkpoints carry them, ``clear_motion`` zeroes the velocities."""
 
     @property
     def t(self) -> float:
@@ -348,7 +360,8 @@ class State:
         return float(0.5 * np.sum((m * (v**2).sum(1))[free]) + 0.5 * np.sum((inertia * (w**2).sum(1))[free]))
 
     def clear_motion(self):
-        """Zero velocities and angular velocities (the "0-moment" state)."""
+        """Zero velocities and angular velocities (the "0-moment" state), the free walls' too."""
         self.v.zero_()
         self.omega.zero_()
+        self.walls.velocity.zero_()
         self.v_comp.zero_()

@@ -191,7 +191,8 @@ class Run:
         if rec is None:
             rec = {"pressure": np.full((self.n_samples, nch), np.nan), "stress": np.full((self.n_samples, nch, 6), np.nan),
                    "board_force": np.full((self.n_samples, 3), np.nan), "bond_count": np.full(self.n_samples, -1, np.int64),
-                   "offset": np.zeros(nch), "sample": np.zeros(1, np.int64)}
+                   "offset": np.zeros(nch), "sample": np.zeros(1, np.int64),
+                   "sensor_disp": np.full((self.n_samples, 3), np.nan), "sensor_ref": np.zeros(3)}
             snaps = self._snapshot_times()
             rec["snap_x"] = np.full((len(snaps), self.model.particle_count, 3), np.nan, np.float32)
             rec["snap_v"] = np.full_like(rec["snap_x"], np.nan)
@@ -263,6 +264,8 @@ class Run:
                         acc_t = 0.0
                         bonds = self.bonds = insertion.form_bonds(cfg, self.model, solver, state, contacts, self.bonds,
                                                                  self.bond_params)
+                        if self.w_sensor >= 0:  # where the sensor sits when the board starts
+                            rec["sensor_ref"][:] = self.model.wall_data.offset.numpy()[self.w_sensor]
                     continue
                 # vibration: the steps up to the next sample or snapshot as one block
                 # (one captured graph, Solver.advance)
@@ -282,6 +285,8 @@ class Run:
                     rec["stress"][sample] = st
                     rec["board_force"][sample] = fb
                     rec["bond_count"][sample] = bonds.intact() if bonds is not None else 0
+                    if self.w_sensor >= 0 and "sensor_disp" in rec:
+                        rec["sensor_disp"][sample] = self.model.wall_data.offset.numpy()[self.w_sensor] - rec["sensor_ref"]
                     sample += 1
                     rec["sample"][0] = sample
                     self.sampler.zero()
@@ -386,6 +391,7 @@ class Run:
             board_force_vector=rec["board_force"][:n], direction=bd.direction, bond_count=rec["bond_count"][:n],
             amplitude=bd.amplitude, frequency=bd.frequency, soil_depth=cfg.soil.depth, snapshots=snap_vars,
             broken_bond_position=self.bonds.broken_positions(self.state) if self.bonds is not None else None,
+            sensor_displacement=rec["sensor_disp"][:n] if self.w_sensor >= 0 and "sensor_disp" in rec else None,
             attrs={
                 "title": f"dem_warp run {run_name(cfg)}", "source": f"dem_warp {__version__}",
                 "scene": cfg.name, "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.dt,

@@ -102,6 +102,12 @@ class SensorConfig:
     removed, grown during an unbonded relaxation; its face may touch nothing, and the run warns) or
     "prepare" (present while the soil settles, as the bench buries it while packing; one 0-moment state
     per depth and distance).  docs/stiffness.md, 'The sensor', compares the two."""
+    motion: str = "fixed"
+    """How the sensor moves during the run: "fixed" (held in the bin's frame, as the study's imported sensor
+    mesh) or "free" (a rigid body of the sensor material's density that translates, without rotating, under
+    the soil's force and gravity, as a buried bench sensor moves with the soil; free once it has grown:
+    from half of time.sensor_relax_time with insertion "run", from the start with "prepare").  While the
+    soil settles ("prepare") it is held either way.  docs/stiffness.md, 'The sensor', compares the two."""
 
 
 @dataclass(frozen=True)
@@ -599,6 +605,8 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     se = c.sensor
     if se.insertion not in ("prepare", "run"):
         raise ConfigError("sensor.insertion", se.insertion, '"prepare" (in the bed while it settles) or "run" (inserted later)')
+    if se.motion not in ("fixed", "free"):
+        raise ConfigError("sensor.motion", se.motion, '"fixed" (held in the bin\'s frame) or "free" (moves with the soil)')
     if se.enabled:
         check_range("sensor.diameter", se.diameter, 0.0, lo_open=True)
         check_range("sensor.thickness", se.thickness, 0.0, lo_open=True)

@@ -74,8 +74,14 @@ def add_walls(b: ModelBuilder, cfg: SceneConfig, *, moving: bool, start_time: fl
                     sense_normal=(1.0, 0.0, 0.0), sense_area=bd.size[1] * bd.size[2]))
     if sensor:
         v, t = sh["sensor"]
-        b.add_wall(Wall("sensor", np.asarray(v) + np.asarray(cfg.sensor_center()), t, cfg.sensor.material,
-                        sense_normal=(-1.0, 0.0, 0.0), sense_area=math.pi * (0.5 * cfg.sensor.diameter) ** 2))
+        se = cfg.sensor
+        smotion = Motion()
+        if moving and se.motion == "free":  # free once grown (runner: growth over half the relaxation)
+            volume = math.pi * (0.5 * se.diameter) ** 2 * se.thickness
+            grown = 0.0 if cfg.sensor_in_prepare else 0.5 * cfg.time.sensor_relax_time
+            smotion = Motion(kind="free", mass=b.materials.materials[b.materials.id(se.material)].density * volume, start_time=grown)
+        b.add_wall(Wall("sensor", np.asarray(v) + np.asarray(cfg.sensor_center()), t, se.material, motion=smotion,
+                        sense_normal=(-1.0, 0.0, 0.0), sense_area=math.pi * (0.5 * se.diameter) ** 2))
 
 
 def box_distance(x, center, half):

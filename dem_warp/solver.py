@@ -267,7 +267,7 @@ class Solver:
         wd, pr = m.wall_data, self.probes
         for k in range(S):
             w = K.Walls()
-            for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time",
+            for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time", "inv_mass",
                          "offset", "velocity", "sense_normal"):
                 setattr(w, name, getattr(wd, name))
             for name in ("force", "torque", "impulse", "face_impulse"):
@@ -291,7 +291,7 @@ class Solver:
                      "face_impulse": wp.zeros(rows * nw, dtype=float, device=d),
                      "moment_impulse": wp.zeros(rows * npr, dtype=wp.mat33, device=d)}
         w, wd = K.Walls(), m.wall_data
-        for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time",
+        for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time", "inv_mass",
                      "offset", "velocity", "sense_normal"):
             setattr(w, name, getattr(wd, name))
         for name in ("force", "torque", "impulse", "face_impulse"):
@@ -367,6 +367,8 @@ class Solver:
         list(self._pool.map(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt,
                                                          chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]),
                                                          start=int(cut[k]), end=int(cut[k + 1])), range(T)))
+        if m.free_walls:
+            K.launch_wall_free(state, m, dt=self.dt, halt=halt)
         K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
 
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
@@ -420,6 +422,8 @@ class Solver:
         run(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
                                          halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
                                          end=int(cut[k + 1])))
+        if m.free_walls:
+            K.launch_wall_free(state, m, dt=self.dt, halt=halt)
         K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
 
     def _dim(self, n: int) -> int:
@@ -558,6 +562,8 @@ class Solver:
                         halt=halt, dim=self._dim(n))
         K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
                            dim=self._dim(n))
+        if m.free_walls:
+            K.launch_wall_free(state, m, dt=self.dt, halt=halt)
         K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
 
 

@@ -45,3 +45,28 @@ def test_resume_gives_the_uninterrupted_record(tiny_prepared):
     np.testing.assert_array_equal(a.pressure.values, b.pressure.values)  # CPU: bit-identical
     np.testing.assert_array_equal(a.board_force.values, b.board_force.values)
     np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)
+
+
+def test_free_sensor_moves_with_the_soil_and_resumes_bit_exact(tiny_prepared):
+    """sensor.motion = "free": the sensor is a rigid body (steel, its own volume) that the soil moves.
+    Its recorded displacement follows the board's drive (positive correlation along x; in this tiny,
+    bonded bed at 7 g it moves nearly with the board: within twice the board's amplitude); a resumed run repeats the uninterrupted record bit for bit (the sensor's offset
+    and velocity are in the checkpoint).  The fixed sensor's displacement is 0 throughout."""
+    from scenes import tiny
+    tmp, cfg0, _ = tiny_prepared
+    cfg = tiny(tmp, ["sensor.motion='free'"])
+    full = Run(cfg, "cpu", out=tmp / "free_full.nc", progress=False, log=lambda m: None).execute()
+    r = Run(cfg, "cpu", out=tmp / "free_cut.nc", progress=False, log=lambda m: None)
+    r.stop_after = 130
+    with pytest.raises(KeyboardInterrupt):
+        r.execute()
+    resumed = Run(cfg, "cpu", out=tmp / "free_cut.nc", progress=False, log=lambda m: None).execute(resume=True)
+    a, b = xr.open_dataset(full), xr.open_dataset(resumed)
+    np.testing.assert_array_equal(a.sensor_displacement.values, b.sensor_displacement.values)
+    np.testing.assert_array_equal(a.pressure.values, b.pressure.values)
+    ux = a.sensor_displacement.sel(axis="x").values
+    assert np.all(np.isfinite(ux))
+    assert 0.0 < np.abs(ux).max() < 2 * cfg.board.amplitude
+    assert np.corrcoef(ux - ux.mean(), a.board_displacement.values)[0, 1] > 0.5
+    fixed = xr.open_dataset(Run(cfg0, "cpu", out=tmp / "fixed.nc", progress=False, log=lambda m: None).execute())
+    assert np.all(fixed.sensor_displacement.values == 0.0)

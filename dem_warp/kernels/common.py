@@ -7,6 +7,7 @@ wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compi
 MOTION_FIXED = wp.constant(0)
 MOTION_SINE = wp.constant(1)
 MOTION_VELOCITY = wp.constant(2)
+MOTION_FREE = wp.constant(3)
 
 
 def launch(kernel, dim: int, device, **named):
@@ -51,6 +52,8 @@ class Walls:
     """Sine phase phi [rad], shape [W]."""
     start_time: wp.array(dtype=float)
     """Time the motion starts [s], shape [W]."""
+    inv_mass: wp.array(dtype=float)
+    """Free walls: 1/mass [1/kg]; 0 for every prescribed motion; shape [W]."""
     offset: wp.array(dtype=wp.vec3)
     """Current translation of the wall from its mesh frame [m], shape [W]."""
     velocity: wp.array(dtype=wp.vec3)

@@ -1,7 +1,7 @@
 """Walls: prescribed kinematics, which walls a particle may touch, the float64 closest point on a triangle."""
 import warp as wp
 
-from .common import MOTION_SINE, MOTION_VELOCITY, Walls, launch
+from .common import MOTION_FREE, MOTION_SINE, MOTION_VELOCITY, Walls, launch
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -16,7 +16,10 @@ def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offse
     kind = walls.motion[w]
     off = wp.vec3(0.0)
     vel = wp.vec3(0.0)
-    if t > 0.0:
+    if kind == MOTION_FREE:  # state, integrated by wall_free_kernel after each step's forces
+        off = walls.offset[w]
+        vel = walls.velocity[w]
+    elif t > 0.0:
         if kind == MOTION_SINE:
             om = 2.0 * wp.pi * walls.frequency[w]
             ph = om * t + walls.phase[w]
@@ -34,6 +37,21 @@ def wall_kinematics_kernel(time: wp.array(dtype=wp.float64), walls: Walls, offse
     if clear_forces != 0:
         walls.force[w] = wp.vec3(0.0)
         walls.torque[w] = wp.vec3(0.0)
+
+
+@wp.kernel
+def wall_free_kernel(time: wp.array(dtype=wp.float64), walls: Walls, gravity: wp.vec3, dt: float,
+                     halt: wp.array(dtype=int)):
+    """Free walls (rigid bodies that translate, no rotation): one symplectic Euler step from this step's
+    particle force, v += dt (F / M + g), offset += dt v, once time >= start_time (held before)."""
+    w = wp.tid()
+    if halt[0] != 0 or walls.motion[w] != MOTION_FREE:
+        return
+    if float(time[0]) < walls.start_time[w]:
+        return
+    vel = walls.velocity[w] + dt * (walls.force[w] * walls.inv_mass[w] + gravity)
+    walls.velocity[w] = vel
+    walls.offset[w] = walls.offset[w] + dt * vel
 
 
 @wp.kernel
@@ -102,6 +120,13 @@ def launch_wall_kinematics(state, model, contacts, *, half_wall_skin, clear_forc
     launch(wall_kinematics_kernel, model.wall_data.count, model.device, time=state.time, walls=model.wall_data,
            offset_ref=contacts.wall_offset_ref, half_wall_skin=half_wall_skin, rebuild=contacts.rebuild_flag,
            clear_forces=clear_forces)
+
+
+def launch_wall_free(state, model, *, dt, halt):
+    """wall_free_kernel: the free walls' step from the force the particles put on them this step (call
+    after the walls' force sums are complete, before the clock advances)."""
+    launch(wall_free_kernel, model.wall_data.count, model.device, time=state.time, walls=model.wall_data,
+           gravity=wp.vec3(*[float(g) for g in model.gravity]), dt=dt, halt=halt)
 
 
 def launch_wall_mask(state, model, contacts, *, margin):
