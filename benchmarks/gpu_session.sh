@@ -13,6 +13,7 @@
 # check3: the shortest useful call: graph and broadphase tests on CUDA, memory, the 1 M bench (~5 min)
 # design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
 # stab: the full-scale bed's stability against its bond bound (scripts/stability_scan.py)
+# sensor: the level-0 condition with a free sensor (sensor.motion = free) at 250, 100, 400 mm
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # Next session, in this order (docs/gpu.md): check2, design x3 (all 13 afresh: the rolling-friction fix), stab, sens, profile
@@ -98,6 +99,13 @@ case "${1:-all}" in
            $R --set prepare.seed=2 --out runs/sens/level0_seed2.nc --resume
            $R --set prepare.seed=3 --out runs/sens/level0_seed3.nc --resume" ) 2>&1 | filt | tee "$OUT/sens.log" | tail -40
        python3 benchmarks/pack_runs.py runs/sens/*.nc --out "$OUT" --tar sens_slim.tar 2>&1 | tail -1 ;;
+  sensor)  # the level-0 condition with a free physical sensor at the bench distances (docs/stiffness.md); $SENSOR_T
+       R="python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --set output.snapshot_cycle=-1 --set sensor.motion=free"
+       ( time timeout "${SENSOR_T:-480}" bash -c "mkdir -p runs/sensor
+           $R --set sensor.distance=0.25 --out runs/sensor/free_L250mm.nc --resume
+           $R --set sensor.distance=0.10 --out runs/sensor/free_L100mm.nc --resume
+           $R --set sensor.distance=0.40 --out runs/sensor/free_L400mm.nc --resume" ) 2>&1 | filt | tee "$OUT/sensor.log" | tail -30
+       python3 benchmarks/pack_runs.py runs/sensor/*.nc --out "$OUT" --tar sensor_slim.tar 2>&1 | tail -1 ;;
   stab)  # where the full-scale bonded bed becomes unstable, against its bond bound (docs/scene.md)
        timeout "${STAB_T:-400}" python3 scripts/stability_scan.py scenes/study.toml --device cuda:0 \
          --factors 0.8 0.88 1.0 1.05 1.1 1.25 --steps 4000 2>&1 | filt | tee "$OUT/stab.txt" | tail -12 ;;

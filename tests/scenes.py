@@ -15,6 +15,9 @@ TINY = [
     "probes.distances=[0.0, 0.02, 0.07]", "probes.radius=0.012",
     "time.duration=0.2", "time.sensor_relax_time=0.02", "time.checkpoint_interval=0.05",
     "prepare.settle_time=0.3", "prepare.relax_time=0.03",
+    # the tests' bed as it was before the quickstart got fill_speed = 0.5 m/s and dt = 2.5e-5 s: the
+    # calibration's and compaction's checks were derived on it (test_factory checks both fills)
+    "prepare.fill_speed=0", "time.dt=3e-5",
     "output.snapshot_cycle=2", "output.snapshot_phases=[0.0, 0.25]",
 ]
 
