@@ -176,10 +176,11 @@ class Contacts:
     def _dim(self, n: int) -> int:
         return (n + self.chunk - 1) // self.chunk
 
-    def rebuild(self, state: State, probes):
+    def rebuild(self, state: State, probes, pool=None, threads: int = 1):
         """Build the list now, from the cell grid, carrying each pair's tangential history over; a build that
         finds more neighbours than the capacity grows it (x1.25 of the most found) and builds again from the
-        intact old list, so nothing is dropped.  Then the walls' masks and the probes' members."""
+        intact old list, so nothing is dropped.  Then the walls' masks and the probes' members.  ``pool``
+        (a concurrent.futures executor, CPU): the build as ``threads`` ranges at once (the same list)."""
         m = self.model
         self.grid.build(state.x)
         if self.half == 2:
@@ -188,7 +189,14 @@ class Contacts:
             self.overflow.zero_()
             if self.spare.capacity != self.list.capacity and self.spare.capacity < self.list.capacity:
                 self.spare = self.empty_list(self.list.capacity)
-            K.launch_build_neighbors(self, state, m, old=self.list, new=self.spare, dim=self._dim(m.particle_count))
+            n = m.particle_count
+            if pool is not None and threads > 1:
+                cut = np.linspace(0, n, threads + 1).astype(int)
+                list(pool.map(lambda k: K.launch_build_neighbors(
+                    self, state, m, old=self.list, new=self.spare, dim=self._dim(int(cut[k + 1] - cut[k])),
+                    start=int(cut[k]), end=int(cut[k + 1])), range(threads)))
+            else:
+                K.launch_build_neighbors(self, state, m, old=self.list, new=self.spare, dim=self._dim(n))
             need = int(self.overflow.numpy()[0])
             if need == 0:
                 break
@@ -196,7 +204,7 @@ class Contacts:
             self.grow_count += 1
         self.list, self.spare = self.spare, self.list
         self._rebuilds_host += 1
-        self._walls_probes(state, probes)
+        self._walls_probes(state, probes, pool if threads > 1 else None, threads)
 
     def rebuild_captured(self, state: State, probes):
         """The rebuild as it runs inside a captured graph: fixed buffers (build into ``spare``, copy back), no
@@ -218,14 +226,21 @@ class Contacts:
         sl, self.slab_axis = slabs(x, self.slab_width)
         self.slab.assign(wp.array(sl, dtype=int, device=self._device))
 
-    def _walls_probes(self, state: State, probes):
-        """Which walls each particle may touch until the next build, and which probe holds it."""
+    def _walls_probes(self, state: State, probes, pool=None, threads: int = 1):
+        """Which walls each particle may touch until the next build (on ``threads`` ranges at once with a
+        ``pool``), and which probe holds it."""
         m = self.model
         if m.wall_data.count:
             if m.wall_data.count > 31:
                 raise ValueError("at most 31 walls are supported (wall masks are 32-bit)")
             K.launch_wall_kinematics(state, m, self, half_wall_skin=1e30, clear_forces=0)  # offsets now, no flag
-            K.launch_wall_mask(state, m, self, margin=0.5 * self.skin + self.wall_skin)
+            margin = 0.5 * self.skin + self.wall_skin
+            if pool is not None:
+                cut = np.linspace(0, m.particle_count, threads + 1).astype(int)
+                list(pool.map(lambda k: K.launch_wall_mask(state, m, self, margin=margin, start=int(cut[k]),
+                                                           end=int(cut[k + 1])), range(threads)))
+            else:
+                K.launch_wall_mask(state, m, self, margin=margin)
         self.rebuild_flag.zero_()
         if probes.count > 0:
             K.launch_probe_membership(state.x, probes, m.device)

@@ -456,12 +456,16 @@ class Solver:
     def contacts(self, state: State) -> Contacts:
         c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity, half=self.half, slot_major=self.slot_major,
                      chunk=self.chunk)
-        c.rebuild(state, self.probes)
+        self.rebuild(state, c)
         return c
 
     def rebuild(self, state: State, c: Contacts):
-        """Rebuild the neighbour list now (grows capacity on overflow): Contacts.rebuild."""
-        c.rebuild(state, self.probes)
+        """Rebuild the neighbour list now (grows capacity on overflow): Contacts.rebuild, on the step's
+        threads when it has them (the same list)."""
+        if self.threads is not None:
+            c.rebuild(state, self.probes, pool=self._pool, threads=self.threads)
+        else:
+            c.rebuild(state, self.probes)
 
     def step(self, state: State, contacts: Contacts, bonds: Bonds | None = None):
         """Advance ``state`` by one dt, in place (one host synchronisation: the rebuild check)."""

@@ -299,3 +299,26 @@ def test_slab_list_restored_after_particles_are_removed_follows_the_new_slabs():
             j = int(idx0[i, k])
             got = restored[(i, j)] if (i, j) in restored else -restored[(j, i)]
             np.testing.assert_array_equal(got, sh0[i, k])
+
+
+@pytest.mark.parametrize("capacity", [16, 2])
+def test_threaded_build_gives_the_serial_list(capacity):
+    """The neighbour build split into the step's threads' ranges of cell order gives the serial build's
+    list bit for bit (each particle's row is written by one thread), also when it overflows a small
+    capacity and grows (capacity 2: every particle has more neighbours)."""
+    out = []
+    for threads in (1, 2, 3):
+        model, state, solver, c, bonds = _slab_bed(threads)
+        solver.neighbor_capacity = capacity
+        state.v.assign(np.random.default_rng(5).normal(0, 0.05, (model.particle_count, 3)).astype(np.float32))
+        for _ in range(40):  # tangential history to carry
+            solver.step(state, c, bonds)
+        c2 = solver.contacts(state)  # a fresh list at `capacity`, grown as needed
+        solver.rebuild(state, c)  # and a build that carries c's history
+        out.append((c2.numpy_lists(), c.numpy_lists(), c2.grow_count))
+    for (a2, a, g), (b2, b, h) in zip(out[:1] * 2, out[1:]):
+        for u, v in zip(a2 + a, b2 + b):
+            np.testing.assert_array_equal(u, v)
+        assert g == h
+    assert (out[0][2] > 0) == (capacity == 2)
+    assert np.any(out[0][1][2] != 0)  # history was carried: the comparison covers it

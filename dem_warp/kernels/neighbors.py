@@ -49,6 +49,7 @@ def build_neighbors_kernel(
     x_ref: wp.array(dtype=wp.vec3),
     half: int,
     slab: wp.array(dtype=int),
+    start: int,
     n_items: int,
     chunk: int,
 ):
@@ -58,9 +59,10 @@ def build_neighbors_kernel(
     half = 0: both directions; 1: each pair once, j > i; 2: each pair once, in the row of the particle of
     the lower slab (the same slab: j > i) -- the threaded CPU step's coloured layout.  A pair's tangential
     history is carried over from i's old row, or (half = 2, where a particle that crossed a slab boundary
-    turns the pair round) from j's old row, negated (xi_ji = -xi_ij)."""
+    turns the pair round) from j's old row, negated (xi_ji = -xi_ij).  Cell-order positions [start, n_items):
+    each particle's row is written by the thread that takes it, so disjoint ranges may build at once."""
     tid = wp.tid()
-    for t in range(tid * chunk, wp.min(tid * chunk + chunk, n_items)):
+    for t in range(start + tid * chunk, wp.min(start + tid * chunk + chunk, n_items)):
         i = grid.sorted_ids[t]
         xi = x[i]
         ri = radius[i]
@@ -101,13 +103,16 @@ def build_neighbors_kernel(
         x_ref[i] = xi
 
 
-def launch_build_neighbors(contacts, state, model, *, old, new, dim):
+def launch_build_neighbors(contacts, state, model, *, old, new, dim, start=0, end=None):
     """build_neighbors_kernel: the list ``new`` from the grid, carrying the tangential history over from
-    ``old``; contacts.overflow records the most neighbours found when a particle has more than the capacity."""
+    ``old``, for the particles at cell-order positions [start, end) (default all); contacts.overflow records
+    the most neighbours found when a particle has more than the capacity (on the CPU from several threads at
+    once it may keep a smaller excess than the largest: the eager rebuild then grows and builds again)."""
     c = contacts
     launch(build_neighbors_kernel, dim, model.device, grid=c.grid.data, x=state.x, radius=model.particles.radius,
            query_radius=c.query_radius, skin=c.skin, nbr_old=old, nbr_new=new, overflow=c.overflow, x_ref=c.x_ref,
-           half=c.half, slab=c.slab, n_items=model.particle_count, chunk=c.chunk)
+           half=c.half, slab=c.slab, start=start, n_items=model.particle_count if end is None else end,
+           chunk=c.chunk)
 
 
 def launch_copy_list(contacts, model, *, src, dst, dim):

@@ -63,10 +63,12 @@ def wall_mask_kernel(
     mask: wp.array(dtype=int),
     offset_ref: wp.array(dtype=wp.vec3),
     wall_shear: wp.array(dtype=wp.vec3),
+    start: int,
 ):
     """Bit w of mask[i] set when wall w lies within radius + margin of particle i; the tangential history
-    of a wall out of reach is zeroed here, once a build (the force kernel then writes only the candidates')."""
-    i = wp.tid()
+    of a wall out of reach is zeroed here, once a build (the force kernel then writes only the candidates').
+    Particles start + tid: each writes only its own entries, so disjoint ranges may run at once."""
+    i = wp.tid() + start
     bits = int(0)
     for w in range(walls.count):
         q = wp.mesh_query_point_no_sign(walls.mesh[w], x[i] - walls.offset[w], radius[i] + margin)
@@ -129,8 +131,10 @@ def launch_wall_free(state, model, *, dt, halt):
            gravity=wp.vec3(*[float(g) for g in model.gravity]), dt=dt, halt=halt)
 
 
-def launch_wall_mask(state, model, contacts, *, margin):
-    """wall_mask_kernel: which walls each particle may touch until the next build (within margin [m])."""
-    launch(wall_mask_kernel, model.particle_count, model.device, x=state.x, radius=model.particles.radius,
+def launch_wall_mask(state, model, contacts, *, margin, start=0, end=None):
+    """wall_mask_kernel: which walls each particle of [start, end) (default all) may touch until the next
+    build (within margin [m])."""
+    end = model.particle_count if end is None else end
+    launch(wall_mask_kernel, end - start, model.device, x=state.x, radius=model.particles.radius,
            walls=model.wall_data, margin=margin, mask=contacts.wall_mask, offset_ref=contacts.wall_offset_ref,
-           wall_shear=contacts.wall_shear)
+           wall_shear=contacts.wall_shear, start=start)
