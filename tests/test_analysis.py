@@ -195,3 +195,35 @@ def test_open_runs_indexed_by_the_factors(tmp_path):
     one = ds.sel(amplitude=0.01, frequency=13.0)
     assert str(one.run_name.values.ravel()[0]) == "A0.01_f13.0"
     assert float(one.pressure.max()) == pytest.approx(1e6 * 0.01, rel=1e-6)
+
+
+def test_report_over_sensor_and_probe_runs_with_the_sensor_motion(tmp_path):
+    """Runs whose channels differ (a physical sensor at 250 mm in two, a probe there in the third) open
+    together (their `kind` stacked along run) and analyze; sensor_motion.csv gives each sensor run's
+    displacement range: a free sensor's x(t) = u0 sin(2 pi f t) reads max |x| = u0, a fixed one 0."""
+    import pandas as pd
+
+    from dem_warp.analysis.report import analyze_runs
+    files = []
+    u0 = 1.5e-3
+    for name, kind, moves in (("free", "sensor", True), ("probes", "probe", None), ("fixed", "sensor", False)):
+        ds = synthetic_run(distances=(0.0, 0.1, 0.25, 0.4, 0.5))
+        ds = ds.assign_coords(kind=("distance", ["board", "probe", kind, "probe", "probe"]))
+        if moves is not None:
+            t = ds.time.values
+            u = np.zeros((len(t), 3))
+            if moves:
+                u[:, 0] = u0 * np.sin(2 * np.pi * 11.0 * t)
+            ds["sensor_displacement"] = (("time", "axis"), u, {"units": "m"})
+        ds.kind.encoding["dtype"] = "S1"
+        files.append(tmp_path / f"{name}.nc")
+        ds.to_netcdf(files[-1])
+    ds = open_runs(files)
+    assert ds.sizes["run"] == 3 and ds.kind.dtype.kind == "U"
+    analyze_runs(files, tmp_path / "report", log=lambda m: None)
+    m = pd.read_csv(tmp_path / "report" / "sensor_motion.csv").set_index("run")
+    assert list(m.index) == ["free", "fixed"]
+    assert m.loc["free", "max_abs_x_m"] == pytest.approx(u0, rel=1e-3)
+    assert m.loc["fixed", "max_abs_x_m"] == 0.0
+    peaks = pd.read_csv(tmp_path / "report" / "peak_pressure.csv")
+    assert len(peaks[peaks.distance == 0.25]) == 3  # every run's channel at 250 mm, sensor or probe

@@ -21,6 +21,10 @@ RUN_COORDS = ("amplitude", "frequency", "soil_depth")
 
 def _drop_particles(ds):
     ds = ds.drop_vars([v for v in ds.variables if "particle" in ds[v].dims], errors="ignore")
+    if "kind" in ds.coords and ds["kind"].dtype == object:
+        # fixed-width text, not Python objects: runs whose channels differ (a sensor here, a probe there)
+        # concatenate their `kind` along run, and dask cannot chunk object arrays
+        ds = ds.assign_coords(kind=ds["kind"].astype(str))
     # the run parameters become coordinates along ``run`` (also for a single file)
     for c in RUN_COORDS:
         if c in ds.coords and ds[c].ndim == 0:

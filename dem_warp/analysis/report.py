@@ -83,6 +83,18 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     tab.to_csv(out / "peak_pressure.csv", index=False)
     log(f"analyze: {len(files)} runs, {len(tab)} peak values -> {out / 'peak_pressure.csv'}")
     _gradients(tab).to_csv(out / "pressure_gradient.csv", index=False)
+    if "sensor_displacement" in runs:  # physical-sensor runs: how far the sensor moved (0 for a fixed one)
+        rows = []
+        for r in runs.run.values:
+            u = runs.sensor_displacement.sel(run=r).values
+            if not np.isfinite(u).any():
+                continue
+            rows.append(dict(run=r, max_abs_x_m=float(np.nanmax(np.abs(u[:, 0]))),
+                             min_x_m=float(np.nanmin(u[:, 0])), max_x_m=float(np.nanmax(u[:, 0])),
+                             end_x_m=float(u[-1, 0]), min_z_m=float(np.nanmin(u[:, 2])), end_z_m=float(u[-1, 2])))
+        if rows:
+            pd.DataFrame(rows).to_csv(out / "sensor_motion.csv", index=False)
+            log(f"analyze: the physical sensor's displacement -> {out / 'sensor_motion.csv'}")
     # attenuation per run (probe runs carry all distances); physical-sensor sweeps: group by condition
     fits = []
     groups = tab.groupby(["amplitude", "frequency", "soil_depth"])
