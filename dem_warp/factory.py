@@ -20,6 +20,9 @@ time (see :mod:`dem_warp.runner`).
 from __future__ import annotations
 
 import math
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -43,6 +46,32 @@ def prepared_path(cfg: SceneConfig) -> Path:
 def settled_path(cfg: SceneConfig) -> Path:
     """Where the settled, struck-off, unbonded bed (prepare's first stage) lives, keyed by cfg.settle_key()."""
     return prepared_path(cfg).with_name(prepared_path(cfg).name.replace(cfg.preparation_key(), f"settled-{cfg.settle_key()}"))
+
+
+def settling_path(cfg: SceneConfig) -> Path:
+    """Where an unfinished settle (prepare's first stage, interrupted or saved on the way) lives, keyed like the
+    settled bed; removed once the settled bed is saved."""
+    return settled_path(cfg).with_name(settled_path(cfg).name.replace("-settled-", "-settling-"))
+
+
+_STOP_SETTLE_AFTER = None
+"""Stop the settle (KeyboardInterrupt, after saving) once this many steps are taken (tests)."""
+
+
+def _load_settling(cfg: SceneConfig, path: Path, log):
+    """(arrays, steps taken) of the unfinished settle at ``path``, None when there is none; a file of another
+    scene or settle key raises OutputError naming it."""
+    if not path.exists():
+        return None
+    from .errors import OutputError
+    arrays, attrs = checkpoint.load(path)
+    if attrs.get("settle_key") != cfg.settle_key() or "settle_steps" not in attrs:
+        raise OutputError(f"{path} is not an unfinished settle of this scene (settle key {attrs.get('settle_key')!r}, "
+                          f"expected {cfg.settle_key()!r}); delete it and prepare again")
+    done = int(attrs["settle_steps"])
+    log(f"prepare: continuing the unfinished settle {path} from t = {float(np.asarray(arrays['time'])[0]):.3f} s "
+        f"({done} steps, {len(np.asarray(arrays['radius']))} particles)")
+    return arrays, done
 
 
 def lattice(cfg: SceneConfig, rng, z_range=None) -> tuple[np.ndarray, np.ndarray]:
@@ -163,30 +192,65 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
     return model, state, v_rms, steps_total + steps
 
 
-def _progress(total, desc, enabled):
+def _progress(total, desc, enabled, initial=0):
     from .progress import progress
-    return progress(total, desc, enabled=enabled)
+    return progress(total, desc, initial=initial, enabled=enabled)
 
 
-def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle"):
+def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle",
+           done=0, save=None, save_every=600.0, stop_after=None):
+    """Step ``state`` for up to ``t_max`` [s] in blocks of ``check_every`` steps until the rms speed [m/s] falls
+    below ``v_rms_stop``; returns (steps, rms speed).  ``done``: steps already taken (a resumed settle; the
+    blocks stay where an uninterrupted one has them, so it ends bit-identically).  ``save(k)``: called after a
+    block every ``save_every`` seconds of wall time and when stopped (the first Ctrl-C or a SIGTERM end the block),
+    with the steps taken so far, before the interruption goes on up as KeyboardInterrupt; ``stop_after``: stop (KeyboardInterrupt) after that many steps
+    (tests)."""
     steps = int(math.ceil(t_max / solver.dt))
-    bar = _progress(steps, desc, progress)
+    bar = _progress(steps, desc, progress, initial=done)
     v_rms = float("nan")
-    k = 0
-    while k < steps:
-        n = min(check_every, steps - k)
-        solver.advance(state, contacts, None, n)  # one captured graph per block where graphs are on
-        k += n
-        v = state.v.numpy()
-        v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
+    k = int(done)
+    t_saved = time.perf_counter()
+    stop = {"flag": False}
+    old = {}
+    if save is not None and threading.current_thread() is threading.main_thread():
+        def _stop(signum, frame):  # the first Ctrl-C or SIGTERM ends the block, saves and stops; a second Ctrl-C now
+            if stop["flag"] and signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            stop["flag"] = True
+            print(f"{desc}: stopping after this block of {check_every} steps to save the bed (Ctrl-C again: stop "
+                  "now, from the last save)", file=sys.stderr, flush=True)
+        old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        while k < steps:
+            n = min(check_every, steps - k)
+            solver.advance(state, contacts, None, n)  # one captured graph per block where graphs are on
+            k += n
+            v = state.v.numpy()
+            v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
+            if bar is not None:
+                bar.update(n)
+                bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
+            if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
+                break
+            if stop["flag"] or (stop_after is not None and k >= stop_after):
+                raise _Stopped
+            if save is not None and time.perf_counter() - t_saved >= save_every and k < steps:
+                save(k)
+                t_saved = time.perf_counter()
+    except _Stopped:
+        if save is not None:
+            save(k)  # a block boundary: the state after k steps
+        raise
+    finally:
         if bar is not None:
-            bar.update(n)
-            bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
-        if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
-            break
-    if bar is not None:
-        bar.close()
+            bar.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
     return k, v_rms
+
+
+class _Stopped(KeyboardInterrupt):
+    """A settle stopped at a block's end (SIGTERM, the first Ctrl-C, or stop_after): the state is whole and saved."""
 
 
 def _band(cfg: SceneConfig, radius):
@@ -264,17 +328,38 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=
         model, state, v_rms, steps = _fill_in_layers(cfg, device, rng, progress, log, threads)
         radius = model.radius_np
     else:
-        x, radius = lattice(cfg, rng)
-        log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
-        vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
-        if cfg.prepare.fill_speed > 0:  # sideways: the bed forgets its lattice (docs/scene.md)
-            vel = vel + rng.normal(0, cfg.prepare.fill_speed, x.shape) * [1.0, 1.0, 0.0]
+        part = settling_path(cfg)
+        resumed = _load_settling(cfg, part, log)
+        if resumed is None:
+            x, radius = lattice(cfg, rng)
+            log(f"prepare: {len(x)} particles in a {x[:, 2].max() + radius.max():.3f} m column on {device}")
+            vel = rng.normal(0, 0.01, x.shape)  # break the lattice's symmetry
+            if cfg.prepare.fill_speed > 0:  # sideways: the bed forgets its lattice (docs/scene.md)
+                vel = vel + rng.normal(0, cfg.prepare.fill_speed, x.shape) * [1.0, 1.0, 0.0]
+            done = 0
+        else:
+            arrays, done = resumed
+            x, radius, vel = (np.asarray(arrays[k], np.float64) for k in ("x", "radius", "v"))
         model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
         solver = Solver(model, dt=cfg.settle_dt, threads=threads)
-        state = model.state()
-        contacts = solver.contacts(state)
+        if resumed is None:
+            state = model.state()
+            contacts = solver.contacts(state)
+        else:
+            state = checkpoint.restore_state(model, arrays)
+            contacts = checkpoint.restore_contacts(solver, arrays)
+
+        def save(k):
+            t0 = time.perf_counter()
+            checkpoint.save(part, state, contacts, extra={"radius": radius},
+                            attrs={"kind": "settling bed (prepare, first stage, unfinished)", "scene": cfg.name,
+                                   "settle_key": cfg.settle_key(), "settle_steps": int(k), "device": str(device)})
+            log(f"prepare: saved the settling bed at t = {state.t:.3f} s ({k} steps) to {part} "
+                f"({time.perf_counter() - t0:.1f} s); `dem-warp prepare` continues from it")
+
         steps, v_rms = settle(model, solver, state, contacts, cfg.prepare.settle_time, cfg.prepare.velocity_threshold,
-                              progress=progress)
+                              progress=progress, done=done, save=save, save_every=cfg.prepare.save_interval,
+                              stop_after=_STOP_SETTLE_AFTER)
         log(f"prepare: settled for {state.t:.3f} s ({steps} steps), rms speed {v_rms:.2e} m/s")
     settled = bool(v_rms < cfg.prepare.velocity_threshold)
     if not settled:
@@ -296,6 +381,7 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=
         "compaction_layer": cfg.prepare.compaction_layer if cfg.prepare.compaction_pressure else 0.0,
         "device": str(device)}), stage)
     log(f"prepare: saved the settled bed to {stage}")
+    settling_path(cfg).unlink(missing_ok=True)  # the unfinished settle it continued, if any
     return xs[keep], radius[keep], arrays["v"], settled, v_rms
 
 

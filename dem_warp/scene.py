@@ -162,6 +162,9 @@ class PrepareConfig:
     """Layer thickness of the compaction [m] (the bench: 50 mm)."""
     compaction_speed: float = q("m/s", 0.05)
     """Speed of the plate towards the layer while pressing [m/s]."""
+    save_interval: float = q("s", 600.0)
+    """Wall time between saves of an unfinished settle (prepared/...-settling-KEY.nc; also saved on Ctrl-C or
+    SIGTERM), from which ``prepare`` continues bit-identically [s of wall time]; does not change the bed."""
 
 
 @dataclass(frozen=True)
@@ -259,6 +262,8 @@ class SceneConfig:
         d["interactions"] = [[a, b, dataclasses.asdict(i)] for a, b, i in self.interactions]
         if self.contact == ContactConfig():  # the default law: hashes and run files of such scenes stay as they were
             d.pop("contact")
+        if self.prepare.save_interval == PrepareConfig.save_interval:  # likewise (it never changes the bed)
+            d["prepare"].pop("save_interval")
         if not self.prepare.compaction_pressure:  # likewise without compaction
             for k in ("compaction_pressure", "compaction_layer", "compaction_speed"):
                 d["prepare"].pop(k)
@@ -272,6 +277,7 @@ class SceneConfig:
         """Hash of everything the 0-moment state depends on (not the vibration)."""
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity", "contact") if k in d}
+        keep["prepare"] = {k: v for k, v in keep["prepare"].items() if k != "save_interval"}
         if isinstance(keep["soil"].get("bonds"), dict):  # how bonds act in runs does not change the state
             keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
                                                      if k != "contact_while_bonded"})
@@ -292,7 +298,7 @@ class SceneConfig:
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "gravity", "contact") if k in d}
         keep["soil"] = {k: v for k, v in d["soil"].items() if k != "bonds"}
-        keep["prepare"] = {k: v for k, v in d["prepare"].items() if k not in ("relax_time", "dt_factor", "settle_dt")}
+        keep["prepare"] = {k: v for k, v in d["prepare"].items() if k not in ("relax_time", "dt_factor", "settle_dt", "save_interval")}
         keep["settle_dt"] = self.settle_dt
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
@@ -636,6 +642,7 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     check_range("prepare.dt_factor", pp.dt_factor, 0.1, 5.0)
     check_range("prepare.velocity_threshold", pp.velocity_threshold, 0.0, lo_open=True)
     check_range("prepare.fill_speed", pp.fill_speed, 0.0)
+    check_range("prepare.save_interval", pp.save_interval, 0.0)
     if c.output.snapshot_cycle >= 0:
         ncyc = t.duration * bd.frequency
         if c.output.snapshot_cycle + 1 > ncyc:

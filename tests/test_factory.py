@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from dem_warp import checkpoint
-from dem_warp.errors import ConfigError
+from dem_warp import checkpoint, factory
+from dem_warp.errors import ConfigError, OutputError
 from dem_warp.factory import prepare, prepared_path
 from dem_warp.runner import Run
 
@@ -216,3 +216,71 @@ def test_the_settled_bed_forgets_its_fill_lattice(tmp_path, fill_speed, forgets)
         assert share < 0.25 and attrs["coordination_number"] > 3.0, (share, attrs["coordination_number"])
     else:
         assert share > 0.6, share
+
+
+def _settled_arrays(cfg):
+    arrays, attrs = checkpoint.load(factory.settled_path(cfg))
+    return arrays, attrs
+
+
+def test_an_interrupted_settle_continues_bit_identically(tmp_path, monkeypatch):
+    """prepare's settle saves the bed (state and contact history) when stopped at a block's end, and the next
+    prepare continues from it: the settled bed equals an uninterrupted one bit for bit (the blocks of 200
+    steps and their rms checks stay where the uninterrupted settle has them).  Saving every block
+    (save_interval = 0) does not change the bed either; the unfinished file is removed once the bed is saved."""
+    extra = ["prepare.fill_speed=0.5", "prepare.settle_time=0.05"]  # 1112 steps of 4.5e-5 s: 6 blocks
+    ref = tiny(tmp_path / "ref", extra)
+    factory.prepare(ref, "cpu", progress=False, log=lambda m: None)
+    a_ref, at_ref = _settled_arrays(ref)
+
+    cfg = tiny(tmp_path / "cut", extra + ["prepare.save_interval=0"])
+    monkeypatch.setattr(factory, "_STOP_SETTLE_AFTER", 600)
+    with pytest.raises(KeyboardInterrupt):
+        factory.prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    part = factory.settling_path(cfg)
+    assert part.exists() and not factory.settled_path(cfg).exists()
+    _, pattrs = checkpoint.load(part)
+    assert pattrs["settle_steps"] == 600
+    monkeypatch.setattr(factory, "_STOP_SETTLE_AFTER", None)
+    msgs = []
+    factory.prepare(cfg, "cpu", progress=False, log=msgs.append)
+    assert any("continuing the unfinished settle" in m and "600 steps" in m for m in msgs), msgs
+    assert not part.exists()
+    a, at = _settled_arrays(cfg)
+    assert at["settle_time"] == at_ref["settle_time"] and at["settle_rms_speed"] == at_ref["settle_rms_speed"]
+    for k in ("x", "v", "radius"):
+        assert np.array_equal(a[k], a_ref[k]), k
+
+
+def test_a_foreign_settling_file_is_refused_by_name(tmp_path):
+    """A file at the unfinished settle's place that is not this scene's settle: a one-line error naming it."""
+    cfg = tiny(tmp_path)
+    part = factory.settling_path(cfg)
+    part.parent.mkdir(parents=True)
+    checkpoint.write_netcdf_atomic(checkpoint.to_dataset({"x": np.zeros((1, 3))}, {"settle_key": "other"}), part)
+    with pytest.raises(OutputError, match=str(part.name)):
+        factory.prepare(cfg, "cpu", progress=False, log=lambda m: None)
+
+
+def test_sigterm_ends_the_settles_block_and_saves(tmp_path, monkeypatch):
+    """A SIGTERM (a batch system's stop) during a block: the block ends, the bed is saved at its end, prepare
+    stops with KeyboardInterrupt (the CLI's exit code 130) and the SIGTERM handler before it is back."""
+    import signal
+    from dem_warp.solver import Solver
+    cfg = tiny(tmp_path, ["prepare.settle_time=0.05"])
+    advance = Solver.advance
+    sent = []
+
+    def advance_and_stop(self, *a, **kw):
+        if not sent:
+            sent.append(1)
+            signal.raise_signal(signal.SIGTERM)
+        return advance(self, *a, **kw)
+
+    monkeypatch.setattr(Solver, "advance", advance_and_stop)
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        factory.prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    assert signal.getsignal(signal.SIGTERM) is before
+    _, attrs = checkpoint.load(factory.settling_path(cfg))
+    assert attrs["settle_steps"] == 200
