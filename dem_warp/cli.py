@@ -110,6 +110,12 @@ def main(argv=None):
     p.add_argument("--scheduler", default=None, help="submit to a running dask.distributed scheduler (tcp://HOST:PORT)")
     p.add_argument("--report", default=None, help="after the sweep, write the tables and figures of its runs here "
                                                   "(dem-warp analyze on the design's complete runs)")
+    p = sub.add_parser("step-limit", help="the time-step limits of the prepared 0-moment state (docs/scene.md)")
+    p.add_argument("scene", help="scene TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value (as for run)")
+    p.add_argument("--state", default=None, help="a 0-moment state file (default: the scene's prepared one)")
+    p.add_argument("--no-contacts", action="store_true", help="the bonds alone (skips the contact search)")
     p = sub.add_parser("calibrate", help="search soil parameters until simulated peak pressures match a bench table")
     p.add_argument("calibration", help="calibration TOML file (docs/calibration.md)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -156,6 +162,20 @@ def _dispatch(a):
         dev = "cuda:0" if a.workers == "gpu" else (a.device or _device(None)) if (a.workers or a.scheduler) \
             else _device(a.device)
         calibrate(cal, dev, workers=a.workers, scheduler=a.scheduler, threads=a.threads)
+        return 0
+    if a.cmd == "step-limit":
+        from .stability import state_limits
+        cfg = load_scene(a.scene, a.overrides)
+        lim = state_limits(cfg, a.state, contacts=not a.no_contacts)
+        print(f"{lim['file']}: {lim['particles']} particles, {lim['bonds']} bonds")
+        dt = lim["dt"]
+        rows = [("Gershgorin bound of the bonds (the solver's check)", "gershgorin"),
+                ("2 / omega_max of the bonds", "network_bonds"),
+                ("2 / omega_max of the bonds and touching pairs", "network_contacts")]
+        for label, k in rows:
+            if k in lim:
+                extra = f" ({lim['max_bonds']} bonds on the most bonded particle)" if k == "gershgorin" else ""
+                print(f"  {label}: {lim[k]:.4g} s; time.dt = {dt:.4g} s is {dt / lim[k]:.2f} x{extra}")
         return 0
     if a.cmd == "geometry":
         from .scenebuild import write_geometry
