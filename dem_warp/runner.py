@@ -26,10 +26,12 @@
    the mean force on the board; the intact bond count.
 4. Every ``time.checkpoint_interval`` (at a sample boundary) a checkpoint is
    written with everything needed to continue, and the output file is
-   rewritten with the samples so far (attribute ``complete = 0``).  Ctrl-C or
-   SIGTERM writes the samples so far and stops; ``resume=True`` continues
-   from the last checkpoint and gives the same record as an uninterrupted
-   run (bit-identical on the CPU).
+   rewritten with the samples so far (attribute ``complete = 0``).  A
+   SIGTERM or the first Ctrl-C stops at the next sample with a checkpoint
+   there (during the sensor's relaxation: at once, from the last one; a
+   second Ctrl-C stops at once) and writes the samples so far;
+   ``resume=True`` continues from the last checkpoint and gives the same
+   record as an uninterrupted run (bit-identical on the CPU).
 """
 from __future__ import annotations
 
@@ -180,12 +182,14 @@ class Run:
             self._setup(ck.arrays, resuming=True)
             rec = ck.record
             sample = int(rec["sample"][0])
+            self.ckpt_sample = sample
             self.log(f"run: resuming {self.out} from t = {self.state.t:.4f} s (sample {sample}/{self.n_samples})")
         else:
             if resume:
                 self.log(f"run: no checkpoint {self.ckpt}; starting from the beginning")
             self._setup(self._initial_arrays())
             sample = 0
+            self.ckpt_sample = -1  # no checkpoint of this run yet
         kinds = self.sampler.kinds
         nch = len(kinds)
         if rec is None:
@@ -208,10 +212,13 @@ class Run:
         bar = progress(self.steps_total, run_name(cfg), initial=state.step_count, enabled=self.progress)
         stop = {"flag": False}
 
-        def _sigterm(signum, frame):
+        def _stop(signum, frame):  # SIGTERM or the first Ctrl-C: stop at the next sample, saving a checkpoint there
+            if stop["flag"] and signum == signal.SIGINT:
+                raise KeyboardInterrupt  # a second Ctrl-C: now, from the last checkpoint
             stop["flag"] = True
+            self.log("run: stopping at the next sample with a checkpoint (Ctrl-C again: stop now, from the last one)")
 
-        old = signal.signal(signal.SIGTERM, _sigterm) if _main_thread() else None
+        old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)} if _main_thread() else {}
         half_relax_step = int(round(0.75 * self.relax / dt))
         relax_steps = int(round(self.relax / dt))
         grow_steps = int(round(0.5 * self.relax / dt))
@@ -234,8 +241,12 @@ class Run:
 
         try:
             while sample < self.n_samples:
-                if stop["flag"] or (self.stop_after is not None and sample >= self.stop_after):
-                    raise KeyboardInterrupt
+                vibrating = state.step_count >= relax_steps
+                if stop["flag"] and vibrating and acc_t == 0.0 and sample > self.ckpt_sample:
+                    self._checkpoint(sample)  # at a sample boundary (the sampler empty): resumable bit for bit
+                if (stop["flag"] and (not vibrating or acc_t == 0.0)) or (
+                        self.stop_after is not None and sample >= self.stop_after):
+                    raise KeyboardInterrupt  # (between a snapshot and its sample the step goes on to the sample)
                 k = state.step_count
                 if k < relax_steps:  # sensor growth step by step (the mesh changes); the rest in blocks
                     if k < grow_steps and not cfg.sensor_in_prepare:
@@ -309,8 +320,8 @@ class Run:
                      f"continue with `dem-warp run ... --resume` (from {self.ckpt})")
             raise
         finally:
-            if old is not None:
-                signal.signal(signal.SIGTERM, old)
+            for sig, h in old.items():
+                signal.signal(sig, h)
         if bar is not None:
             bar.update(self.steps_total - bar.n)
             bar.close()
@@ -352,6 +363,7 @@ class Run:
 
     def _checkpoint(self, sample):
         t0 = time.perf_counter()
+        self.ckpt_sample = sample
         checkpoint.RunCheckpoint.save(self.ckpt, self.state, self.contacts, self.bonds, radius=self.model.radius_np,
                                       material=self.model.material_np, record=self.rec, scene_json=self.cfg.to_json(),
                                       removed_particles=self.removed, prepared_file=self.prepared_file)

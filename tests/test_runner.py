@@ -70,3 +70,41 @@ def test_free_sensor_moves_with_the_soil_and_resumes_bit_exact(tiny_prepared):
     assert np.corrcoef(ux - ux.mean(), a.board_displacement.values)[0, 1] > 0.5
     fixed = xr.open_dataset(Run(cfg0, "cpu", out=tmp / "fixed.nc", progress=False, log=lambda m: None).execute())
     assert np.all(fixed.sensor_displacement.values == 0.0)
+
+
+def test_sigterm_stops_at_the_next_sample_with_a_checkpoint_there(tiny_prepared, monkeypatch):
+    """A SIGTERM (a batch system's stop) mid-run: the run finishes the sample it is in, saves a checkpoint at
+    that sample (not only the last periodic one, 0.05 s = 50 samples back at most) and writes the samples so
+    far; the resumed run starts from that sample and repeats the uninterrupted record bit for bit."""
+    import signal
+    from dem_warp import checkpoint
+    from dem_warp.solver import Solver
+    tmp, cfg, _ = tiny_prepared
+    full = Run(cfg, "cpu", out=tmp / "term_full.nc", progress=False, log=lambda m: None).execute()
+    advance = Solver.advance
+    calls = []
+
+    def advance_then_term(self, *a, **kw):
+        out = advance(self, *a, **kw)
+        calls.append(1)
+        if len(calls) == 140:  # during the vibration (the relaxation takes a handful of calls)
+            signal.raise_signal(signal.SIGTERM)
+        return out
+
+    monkeypatch.setattr(Solver, "advance", advance_then_term)
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        Run(cfg, "cpu", out=tmp / "term.nc", progress=False, log=lambda m: None).execute()
+    monkeypatch.setattr(Solver, "advance", advance)
+    assert signal.getsignal(signal.SIGTERM) is before
+    ck = checkpoint.RunCheckpoint.load(tmp / "term.ckpt.nc")
+    n = int(ck.record["sample"][0])
+    part = xr.open_dataset(tmp / "term.nc")
+    assert part.sizes["time"] == n and n % 50 != 0  # the checkpoint is the stop's own
+    part.close()
+    msgs = []
+    resumed = Run(cfg, "cpu", out=tmp / "term.nc", progress=False, log=msgs.append).execute(resume=True)
+    assert any(f"sample {n}/" in m for m in msgs), msgs
+    a, b = xr.open_dataset(full), xr.open_dataset(resumed)
+    np.testing.assert_array_equal(a.pressure.values, b.pressure.values)
+    np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)
