@@ -82,6 +82,8 @@ def main():
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--threads", default="auto", help="CPU threads (auto, 0 = serial, N; as dem-warp run)")
     ap.add_argument("--board", action="store_true", help="the board vibrates (the scene's amplitude, frequency)")
+    ap.add_argument("--limits", action="store_true",
+                    help="also print 2 / omega_max of the state (dem-warp step-limit; minutes at full scale on a CPU)")
     ap.add_argument("--duration", type=float, default=None,
                     help="simulated time of every row [s] instead of --steps (rows then cover the same time)")
     a = ap.parse_args()
@@ -93,11 +95,12 @@ def main():
              else "at rest")
     span = f"{a.steps} steps" if a.duration is None else f"{a.duration:g} s"
     print(f"# {a.scene}: bond stability bound {bound:.4g} s; {span} {where} on {a.device}")
-    from dem_warp.stability import state_limits
-    lim = state_limits(cfg)
-    print(f"# 2 / omega_max (dem_warp.stability): bonds {lim['network_bonds']:.4g} s "
-          f"({lim['network_bonds'] / bound:.3f} x the bound), bonds and touching pairs {lim['network_contacts']:.4g} s "
-          f"({lim['network_contacts'] / bound:.3f} x)")
+    if a.limits:
+        from dem_warp.stability import state_limits
+        lim = state_limits(cfg)
+        print(f"# 2 / omega_max (dem_warp.stability): bonds {lim['network_bonds']:.4g} s "
+              f"({lim['network_bonds'] / bound:.3f} x the bound), bonds and touching pairs {lim['network_contacts']:.4g} s "
+              f"({lim['network_contacts'] / bound:.3f} x)")
     last = "max E_k / the first row's" if a.board else "last / first E_k"
     print(f"| dt [s] | dt / bound | max E_k [J] | last E_k [J] | {last} | verdict |")
     print("|---|---|---|---|---|---|")
