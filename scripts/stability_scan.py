@@ -27,7 +27,7 @@ from dem_warp.scenebuild import scene_bond_params
 from dem_warp.solver import Solver
 
 
-def scan(cfg, device, factors, steps, every=100, threads=None, board=False, duration=None):
+def scan(cfg, device, factors, steps, every=100, threads=None, board=False, duration=None, on_row=None):
     path = prepared_path(cfg)
     if not path.exists():
         prepare(cfg, device, progress=False, log=print)
@@ -49,16 +49,18 @@ def scan(cfg, device, factors, steps, every=100, threads=None, board=False, dura
         bonds = checkpoint.restore_bonds(model, arrays, scene_bond_params(cfg))
         solver.rebuild(state, contacts)
         m = model.mass_np
+        e_ref = float(np.sum(m) * 9.81 * np.mean(r))  # every particle lifted by one radius [J]
         ke = []
         for _ in range(n_steps // every):
             solver.advance(state, contacts, bonds, every)
             v = state.v.numpy().astype(np.float64)
             ke.append(0.5 * float(np.sum(m[:, None] * v ** 2)))
+            if not np.isfinite(ke[-1]) or ke[-1] > e_ref:
+                break  # blown up: the verdict is in, and a bed flying apart rebuilds every step
         ke = np.asarray(ke)
         finite = bool(np.all(np.isfinite(ke)))
         peak = float(np.nanmax(ke)) if finite else math.inf
         ratio = ke[-1] / max(ke[0], 1e-300)  # last / first sample
-        e_ref = float(np.sum(m) * 9.81 * np.mean(r))  # every particle lifted by one radius [J]
         if board:
             ratio = peak / rows[0][2] if rows and math.isfinite(rows[0][2]) else 1.0  # against the reference
         if not finite or peak > e_ref or (board and ratio > 10.0):
@@ -70,6 +72,8 @@ def scan(cfg, device, factors, steps, every=100, threads=None, board=False, dura
         else:
             verdict = "stable: decays"
         rows.append((dt, fac, peak, float(ke[-1]), ratio, verdict))
+        if on_row is not None:
+            on_row(rows[-1])
     return bound, rows
 
 
@@ -90,10 +94,14 @@ def main():
     cfg = load_scene(a.scene, a.overrides)
     threads = a.threads if a.threads == "auto" else int(a.threads)
     factors = sorted(a.factors)
-    bound, rows = scan(cfg, a.device, factors, a.steps, threads=threads, board=a.board, duration=a.duration)
     where = (f"under the board ({cfg.board.amplitude * 1e3:g} mm, {cfg.board.frequency:g} Hz)" if a.board
              else "at rest")
     span = f"{a.steps} steps" if a.duration is None else f"{a.duration:g} s"
+
+    def row(r):  # each as it comes (a full-scale row takes minutes on a CPU)
+        print(f"# done: dt {r[0]:.4g} s ({r[1]:.3f} x the bound): max E_k {r[2]:.3g} J, {r[5]}", flush=True)
+
+    bound, rows = scan(cfg, a.device, factors, a.steps, threads=threads, board=a.board, duration=a.duration, on_row=row)
     print(f"# {a.scene}: bond stability bound {bound:.4g} s; {span} {where} on {a.device}")
     if a.limits:
         from dem_warp.stability import state_limits
