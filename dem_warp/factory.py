@@ -20,9 +20,7 @@ time (see :mod:`dem_warp.runner`).
 from __future__ import annotations
 
 import math
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -34,6 +32,7 @@ from .model import ModelBuilder
 from .scene import SceneConfig
 from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x, scene_bond_params
 from .solver import Bonds, Solver
+from .stopping import StopRequest
 
 
 def prepared_path(cfg: SceneConfig) -> Path:
@@ -210,16 +209,10 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
     v_rms = float("nan")
     k = int(done)
     t_saved = time.perf_counter()
-    stop = {"flag": False}
-    old = {}
-    if save is not None and threading.current_thread() is threading.main_thread():
-        def _stop(signum, frame):  # the first Ctrl-C or SIGTERM ends the block, saves and stops; a second Ctrl-C now
-            if stop["flag"] and signum == signal.SIGINT:
-                raise KeyboardInterrupt
-            stop["flag"] = True
-            print(f"{desc}: stopping after this block of {check_every} steps to save the bed (Ctrl-C again: stop "
-                  "now, from the last save)", file=sys.stderr, flush=True)
-        old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    stop = StopRequest(f"{desc}: stopping after this block of {check_every} steps to save the bed (Ctrl-C again: "
+                       "stop now, from the last save)", lambda m: print(m, file=sys.stderr, flush=True))
+    if save is not None:
+        stop.install()
     try:
         while k < steps:
             n = min(check_every, steps - k)
@@ -232,7 +225,7 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
                 bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
             if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
                 break
-            if stop["flag"] or (stop_after is not None and k >= stop_after):
+            if stop.requested or (stop_after is not None and k >= stop_after):
                 raise _Stopped
             if save is not None and time.perf_counter() - t_saved >= save_every and k < steps:
                 save(k)
@@ -244,8 +237,7 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
     finally:
         if bar is not None:
             bar.close()
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        stop.restore()
     return k, v_rms
 
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import sys
 import time
 from pathlib import Path
@@ -55,6 +54,7 @@ from .scene import SceneConfig, load_scene
 from .scenebuild import scene_bond_params
 from .sampling import Sampler
 from .solver import Solver
+from .stopping import StopRequest
 
 
 class _Stop(Exception):
@@ -210,15 +210,9 @@ class Run:
         samples_per_ckpt = max(1, int(round(cfg.time.checkpoint_interval * self.fs)))
         from .progress import progress
         bar = progress(self.steps_total, run_name(cfg), initial=state.step_count, enabled=self.progress)
-        stop = {"flag": False}
-
-        def _stop(signum, frame):  # SIGTERM or the first Ctrl-C: stop at the next sample, saving a checkpoint there
-            if stop["flag"] and signum == signal.SIGINT:
-                raise KeyboardInterrupt  # a second Ctrl-C: now, from the last checkpoint
-            stop["flag"] = True
-            self.log("run: stopping at the next sample with a checkpoint (Ctrl-C again: stop now, from the last one)")
-
-        old = {sig: signal.signal(sig, _stop) for sig in (signal.SIGTERM, signal.SIGINT)} if _main_thread() else {}
+        # SIGTERM or the first Ctrl-C: stop at the next sample, saving a checkpoint there; a second Ctrl-C: now
+        stop = StopRequest("run: stopping at the next sample with a checkpoint (Ctrl-C again: stop now, from the "
+                           "last one)", self.log).install()
         half_relax_step = int(round(0.75 * self.relax / dt))
         relax_steps = int(round(self.relax / dt))
         grow_steps = int(round(0.5 * self.relax / dt))
@@ -242,9 +236,9 @@ class Run:
         try:
             while sample < self.n_samples:
                 vibrating = state.step_count >= relax_steps
-                if stop["flag"] and vibrating and acc_t == 0.0 and sample > self.ckpt_sample:
+                if stop.requested and vibrating and acc_t == 0.0 and sample > self.ckpt_sample:
                     self._checkpoint(sample)  # at a sample boundary (the sampler empty): resumable bit for bit
-                if (stop["flag"] and (not vibrating or acc_t == 0.0)) or (
+                if (stop.requested and (not vibrating or acc_t == 0.0)) or (
                         self.stop_after is not None and sample >= self.stop_after):
                     raise KeyboardInterrupt  # (between a snapshot and its sample the step goes on to the sample)
                 k = state.step_count
@@ -320,8 +314,7 @@ class Run:
                      f"continue with `dem-warp run ... --resume` (from {self.ckpt})")
             raise
         finally:
-            for sig, h in old.items():
-                signal.signal(sig, h)
+            stop.restore()
         if bar is not None:
             bar.update(self.steps_total - bar.n)
             bar.close()
@@ -421,11 +414,6 @@ class Run:
         checkpoint.write_netcdf_atomic(self.dataset(n, complete, wall), self.out)
         self.t_io += time.perf_counter() - t0
         return self.out
-
-
-def _main_thread():
-    import threading
-    return threading.current_thread() is threading.main_thread()
 
 
 def run_scene(scene, device=None, *, overrides=(), out=None, resume=False, progress=True, log=None) -> Path:

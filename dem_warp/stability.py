@@ -97,24 +97,20 @@ def contact_springs(x, radius, material, e_star, g_star) -> Springs:
                    2.0 * np.asarray(e_star)[mi, mj] * s, 8.0 * np.asarray(g_star)[mi, mj] * s, z, z)
 
 
-def _cross(a, b):
-    return np.cross(a, b)
-
-
 def apply_stiffness(springs: Springs, q: np.ndarray) -> np.ndarray:
     """K q for generalised displacements q (N, 6): translations u [m] and rotations theta [rad] of each
     particle; returns the generalised restoring load K q (N, 6) [N, N m] (the force on each particle is -K q)."""
     s = springs
     u, th = q[:, :3], q[:, 3:]
     n = s.n
-    delta = u[s.i] - u[s.j] + _cross(th[s.i] * s.li[:, None] + th[s.j] * s.lj[:, None], n)
+    delta = u[s.i] - u[s.j] + np.cross(th[s.i] * s.li[:, None] + th[s.j] * s.lj[:, None], n)
     dn = np.einsum("ij,ij->i", delta, n)
     f = -(s.kn * dn)[:, None] * n - s.kt[:, None] * (delta - dn[:, None] * n)  # force on i
     phi = th[s.i] - th[s.j]
     pn = np.einsum("ij,ij->i", phi, n)
     mo = -(s.ktw * pn)[:, None] * n - s.kb[:, None] * (phi - pn[:, None] * n)  # moment on i
-    gi = np.hstack([f, mo + _cross(s.li[:, None] * n, f)])
-    gj = np.hstack([-f, -mo + _cross(s.lj[:, None] * n, f)])
+    gi = np.hstack([f, mo + np.cross(s.li[:, None] * n, f)])
+    gj = np.hstack([-f, -mo + np.cross(s.lj[:, None] * n, f)])
     N = q.shape[0]
     out = np.empty((N, 6))
     for c in range(6):
