@@ -231,3 +231,36 @@ class CellGrid:
         wp.launch(fill_int_kernel, dim=self._dim(c), inputs=[self.count, 0, c, self.chunk], device=d)
         wp.launch(grid_scatter_kernel, dim=self._dim(n), inputs=[g, self.cell_of, self.count, n, self.chunk], device=d)
         wp.launch(grid_sort_cells_kernel, dim=self._dim(c), inputs=[g, c, self.chunk], device=d)
+
+
+def spatial_order(x, cell_size: float, curve: str = "cells"):
+    """A numbering of points ``x`` [m], shape [N, 3], that keeps neighbours close in memory: the
+    permutation [N] (new index -> old index) that sorts them by the cell of ``cell_size`` [m] they lie in.
+
+    ``curve``: "cells", the cells in row-major order with the longest axis of the points' extent slowest
+    (slabs across it -- the threaded CPU step's layout, contacts.slabs -- then hold consecutive indices) and
+    the shortest fastest; "morton", the cells along a Z-order curve.  The sort is stable: points of one cell
+    keep their relative order, so the numbering is a function of x alone.  Done on the host (numpy)."""
+    import numpy as np
+
+    x = np.asarray(x, np.float64)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"spatial_order: x must have shape [N, 3], not {x.shape}")
+    if not cell_size > 0.0:
+        raise ConfigError("spatial_order.cell_size", cell_size, "must be > 0 m")
+    if len(x) == 0:
+        return np.zeros(0, np.int64)
+    c = np.floor((x - x.min(0)) / cell_size).astype(np.int64)
+    axes = np.argsort(-(x.max(0) - x.min(0)), kind="stable")  # longest first: slowest
+    c = c[:, axes]
+    if curve == "cells":
+        dims = c.max(0) + 1
+        key = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    elif curve == "morton":
+        key = np.zeros(len(x), np.int64)
+        for bit in range(21):
+            for a in range(3):
+                key |= ((c[:, a] >> bit) & 1) << (3 * bit + (2 - a))
+    else:
+        raise ConfigError("spatial_order.curve", curve, "one of 'cells', 'morton'")
+    return np.argsort(key, kind="stable")

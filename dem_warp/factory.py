@@ -9,6 +9,8 @@ soil depth; every run of that depth starts from it.  Steps:
    velocities (0.01 m/s, plus ``prepare.fill_speed`` sideways so the bed forgets its lattice), until the rms
    speed falls below ``velocity_threshold`` or ``settle_time`` has passed;
 3. strike off every particle whose top lies above the fill height;
+   renumber the rest along a curve through their cells (``prepare.order``, default "morton",
+   broadphase.spatial_order), so that neighbours lie close in memory;
 4. relax for ``relax_time`` at the run's dt, then form bonds between all
    pairs within the contact radius, clear all motion (the "0-moment") and
    save positions, contact history and bonds.
@@ -28,6 +30,7 @@ import numpy as np
 import warp as wp
 
 from . import checkpoint
+from .broadphase import spatial_order
 from .model import ModelBuilder
 from .scene import SceneConfig
 from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x, scene_bond_params
@@ -399,6 +402,9 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
             f"rms speed {v_rms:.2e} m/s)")
     else:
         xk, rk, vk, settled, v_rms = _settle_stage(cfg, device, stage, progress, log, threads)
+    if cfg.prepare.order != "fill":  # neighbours close in memory (cache, L2): renumber before anything refers to ids
+        perm = spatial_order(xk, 2.0 * float(rk.max()), cfg.prepare.order)
+        xk, rk, vk = xk[perm], rk[perm], vk[perm]
     model = build_model(cfg, xk, rk, device, velocity=vk, sensor=cfg.sensor_in_prepare)
     solver = Solver(model, dt=cfg.dt, threads=threads)
     state = model.state()

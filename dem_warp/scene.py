@@ -162,6 +162,12 @@ class PrepareConfig:
     """Layer thickness of the compaction [m] (the bench: 50 mm)."""
     compaction_speed: float = q("m/s", 0.05)
     """Speed of the plate towards the layer while pressing [m/s]."""
+    order: str = "morton"
+    """How the 0-moment state numbers its particles: "morton", in the order of their cells (2 R_max) along a
+    Z-order curve (broadphase.spatial_order), so that neighbours lie close in memory -- the settled bed is
+    renumbered before the relaxation and the bonding; "cells", the cells row by row, the longest axis
+    slowest; "fill", the order they were filled in (the earlier preparation).  Changes only the numbering
+    and, through the order of float sums, the last bits of the relaxation (docs/scene.md)."""
     save_interval: float = q("s", 600.0)
     """Wall time between saves of an unfinished settle (prepared/...-settling-KEY.nc; also saved on Ctrl-C or
     SIGTERM), from which ``prepare`` continues bit-identically [s of wall time]; does not change the bed."""
@@ -298,7 +304,8 @@ class SceneConfig:
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "gravity", "contact") if k in d}
         keep["soil"] = {k: v for k, v in d["soil"].items() if k != "bonds"}
-        keep["prepare"] = {k: v for k, v in d["prepare"].items() if k not in ("relax_time", "dt_factor", "settle_dt", "save_interval")}
+        keep["prepare"] = {k: v for k, v in d["prepare"].items()
+                           if k not in ("relax_time", "dt_factor", "settle_dt", "save_interval", "order")}
         keep["settle_dt"] = self.settle_dt
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
@@ -643,6 +650,8 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     check_range("prepare.velocity_threshold", pp.velocity_threshold, 0.0, lo_open=True)
     check_range("prepare.fill_speed", pp.fill_speed, 0.0)
     check_range("prepare.save_interval", pp.save_interval, 0.0)
+    if pp.order not in ("morton", "cells", "fill"):
+        raise ConfigError("prepare.order", pp.order, "one of 'morton', 'cells', 'fill'")
     if c.output.snapshot_cycle >= 0:
         ncyc = t.duration * bd.frequency
         if c.output.snapshot_cycle + 1 > ncyc:
