@@ -16,6 +16,8 @@
 # sensor: the level-0 condition with a free sensor (sensor.motion = free) at 250, 100, 400 mm
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
+# order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
+#        needs the settled stage, which `design` leaves in prepared/)
 # Next session, in this order (docs/gpu.md): check2, design x3 (all 13 afresh: the rolling-friction fix), stab, sens, profile
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
@@ -112,5 +114,9 @@ case "${1:-all}" in
   profile)  # per-kernel times beside the byte model (benchmarks/NOTES.md)
        ( cd benchmarks && timeout 120 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100;
          timeout 60 python3 profile_step.py --device cuda:0 --n 1000000 --steps 100 ) 2>&1 | filt | tee "$OUT/profile.txt" ;;
+  order)  # particle numbering on the full-scale bed (prepare.order; BENCHMARKS.md 'Particle numbering')
+       timeout "${ORDER_T:-240}" python3 benchmarks/bench_order.py --device cuda:0 --scene scenes/study.toml \
+         --bed "$(ls prepared/soil-vibration-study-depth300mm-settled-*.nc | head -1)" --steps 300 --warmup 30 \
+         --orders file cells morton 2>&1 | filt | tee "$OUT/order_gpu.txt" ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
