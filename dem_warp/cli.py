@@ -92,7 +92,7 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="output netCDF file")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint (a complete run: nothing to do)")
     p.add_argument("--force", action="store_true", help="recompute even if the output holds a complete run")
-    p = sub.add_parser("sweep", help="the single-factor design, resumable")
+    p = sub.add_parser("sweep", help="the scene's single-factor design or a design file, resumable; on dask.distributed with --workers")
     _scene_args(p)
     p.add_argument("--factors", nargs="+", default=["amplitude", "frequency", "depth"],
                    help="factors to vary, each over its design levels (default: amplitude frequency depth)")
@@ -130,6 +130,8 @@ def main(argv=None):
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--cutoff", type=float, default=5e3, help="cut-off pressure for the transmission distance [Pa]")
     p.add_argument("--terms", type=int, default=2, help="exponential terms of the attenuation fit (1-3)")
+    p.add_argument("--cycles", type=int, default=5, help="stable excitation cycles whose maxima give the peak "
+                                                        "pressure (the study: 5; the run needs one more, the transient)")
     p = sub.add_parser("vtk", help="particle snapshots of a run as VTK files")
     p.add_argument("run", help="run file (netCDF) with particle snapshots")
     p.add_argument("--out", required=True, help="folder for the VTK files")
@@ -222,7 +224,7 @@ def _dispatch(a):
             p = Path(r)
             files += sorted(p.glob("*.nc")) if p.is_dir() else [p]
         files = [f for f in files if not f.name.endswith(".ckpt.nc")]
-        analyze_runs(files, a.out, cutoff=a.cutoff, terms=a.terms)
+        analyze_runs(files, a.out, cutoff=a.cutoff, terms=a.terms, cycles=a.cycles)
         return 0
     if a.cmd == "vtk":
         from .vtk import export_snapshots

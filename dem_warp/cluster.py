@@ -119,9 +119,11 @@ def _bar(total, enabled):
 
 
 def _running(client) -> int:
-    """Tasks the workers are processing now (prepares and runs)."""
+    """Tasks the workers are executing now (prepares and runs): the scheduler's processing tasks of each
+    worker, at most its thread count (the rest wait in the worker's queue)."""
     try:
-        return sum(len(v) for v in client.processing().values())
+        threads = client.nthreads()
+        return sum(min(len(v), int(threads.get(w, 1))) for w, v in client.processing().items())
     except Exception:  # noqa: BLE001 -- a display only
         return 0
 

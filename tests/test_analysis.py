@@ -227,3 +227,23 @@ def test_report_over_sensor_and_probe_runs_with_the_sensor_motion(tmp_path):
     assert m.loc["fixed", "max_abs_x_m"] == 0.0
     peaks = pd.read_csv(tmp_path / "report" / "peak_pressure.csv")
     assert len(peaks[peaks.distance == 0.25]) == 3  # every run's channel at 250 mm, sensor or probe
+
+
+def test_report_skips_a_run_too_short_for_the_peak_cycles_by_name(tmp_path):
+    """The peak needs cycles + 1 whole cycles (the first is the transient): a 0.3 s run at 11 Hz holds
+    floor(3.3) = 3, too few for 5; it is skipped with a warning naming the file and the duration that
+    would do ((5 + 1) / 11 = 0.545 s), and the long run is analyzed.  All too short: one error."""
+    from dem_warp.analysis.report import analyze_runs
+    from dem_warp.errors import ConfigError
+    long, short = tmp_path / "long.nc", tmp_path / "short.nc"
+    synthetic_run(duration=1.0).to_netcdf(long)
+    synthetic_run(duration=0.3).to_netcdf(short)
+    logs = []
+    analyze_runs([long, short], tmp_path / "report", log=logs.append)
+    warn = [m for m in logs if "skipped" in m]
+    assert len(warn) == 1 and str(short) in warn[0] and "3 whole cycle" in warn[0] and "0.545 s" in warn[0]
+    assert "--cycles 2" in warn[0]
+    assert any("1 runs" in m for m in logs)
+    with pytest.raises(ConfigError, match="long enough to analyze"):
+        analyze_runs([short], tmp_path / "report2", log=lambda m: None)
+    analyze_runs([short], tmp_path / "report3", cycles=2, log=lambda m: None)  # 3 whole cycles: 2 stable

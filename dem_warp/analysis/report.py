@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,7 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
             with xr.open_dataset(f) as ds:
                 total = round(float(ds.attrs.get("duration", 0)) * float(ds.attrs.get("sample_rate", 0)))
                 done = int(ds.attrs.get("complete", 0)), int(ds.attrs.get("samples_written", 0)), total
+                duration, freq = float(ds.attrs.get("duration", 0)), float(ds.attrs.get("frequency", 0))
         except (OSError, ValueError) as e:
             log(f"analyze: warning: skipped {f}: not a readable run file ({e})")
             continue
@@ -61,11 +63,17 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
             log(f"analyze: warning: skipped {f}: incomplete run ({done[1]} of {done[2]} samples written; "
                 "finish it with `dem-warp run ... --resume`)")
             continue
+        whole = math.floor(duration * freq + 1e-9)
+        if whole < cycles + 1:  # the first cycle is the transient (core.peak_pressure)
+            log(f"analyze: warning: skipped {f}: its {duration:g} s at {freq:g} Hz hold {whole} whole cycle(s), the "
+                f"peak pressure needs {cycles + 1} ({cycles} stable after the first): run it for time.duration >= "
+                f"{(cycles + 1) / freq:.3g} s" + (f", or analyze with --cycles {whole - 1}" if whole >= 2 else ""))
+            continue
         kept.append(f)
     if not kept:
         from ..errors import ConfigError
-        raise ConfigError("RUNS", f"{len(files)} file(s)", "none is a complete run file; finish a run with "
-                          "`dem-warp run ... --resume` first")
+        raise ConfigError("RUNS", f"{len(files)} file(s)", "none is a complete run file long enough to analyze "
+                          "(the warnings above say why each was skipped)")
     files = kept
     # which snapshots each run holds, read before the lazy multi-file dataset is opened: reopening a file
     # after it has been read through open_mfdataset crashed libnetcdf/HDF5 on some files (a segfault here)
