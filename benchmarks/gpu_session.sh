@@ -16,6 +16,8 @@
 # sensor: the level-0 condition with a free sensor (sensor.motion = free) at 250, 100, 400 mm
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
+# bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
+#         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
 # order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
 #        needs the settled stage, which `design` leaves in prepared/)
 # Next session, in this order (docs/gpu.md): check2, design x3 (all 13 afresh: the rolling-friction fix), stab, sens, profile
@@ -114,6 +116,11 @@ case "${1:-all}" in
   profile)  # per-kernel times beside the byte model (benchmarks/NOTES.md)
        ( cd benchmarks && timeout 120 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100;
          timeout 60 python3 profile_step.py --device cuda:0 --n 1000000 --steps 100 ) 2>&1 | filt | tee "$OUT/profile.txt" ;;
+  bounds)  # the force kernel's occupancy against its spills (benchmarks/NOTES.md)
+       for b in 0 2 3; do
+         DEM_WARP_FORCE_BLOCKS=$b timeout "${BOUNDS_T:-100}" python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 \
+           --steps 300 --repeat 3 --warmup 30 2>&1 | filt | sed "s/^/blocks=$b  /" | tee -a "$OUT/bounds_gpu.txt"
+       done ;;
   order)  # particle numbering on the full-scale bed (prepare.order; BENCHMARKS.md 'Particle numbering')
        timeout "${ORDER_T:-240}" python3 benchmarks/bench_order.py --device cuda:0 --scene scenes/study.toml \
          --bed "$(ls prepared/soil-vibration-study-depth300mm-settled-*.nc | head -1)" --steps 300 --warmup 30 \

@@ -1,4 +1,6 @@
 """Forces: particle pairs (Hertz-Mindlin, rolling), walls and the gathered bond forces, per particle."""
+import os
+
 import warp as wp
 
 from ..laws.contact import hertz_mindlin
@@ -177,7 +179,22 @@ def bond_forces(i: int, xi: wp.vec3, ri: float, x: wp.array(dtype=wp.vec3), part
     return f, tq, load, sig
 
 
-@wp.kernel
+def _force_blocks() -> int:
+    text = os.environ.get("DEM_WARP_FORCE_BLOCKS", "0").strip() or "0"
+    if not text.isdigit():
+        from ..errors import ConfigError
+        raise ConfigError("DEM_WARP_FORCE_BLOCKS", text, "a whole number of blocks of 256 per SM (0: no bounds)")
+    return int(text)
+
+
+FORCE_BLOCKS_PER_SM = _force_blocks()
+"""CUDA: the force kernel's minimum resident blocks of 256 per SM asked of the compiler (__launch_bounds__
+(256, N): it budgets registers, spilling if need be); 0, the compiler's choice (158 registers on sm_90,
+one block an SM: benchmarks/kernel_resources.py).  Read at import, from DEM_WARP_FORCE_BLOCKS, so that a
+benchmark can time both (benchmarks/gpu_session.sh bounds); no effect on the CPU or on results."""
+
+
+@wp.kernel(launch_bounds=(256, FORCE_BLOCKS_PER_SM) if FORCE_BLOCKS_PER_SM > 0 else None)
 def force_kernel(
     x: wp.array(dtype=wp.vec3),
     x_comp: wp.array(dtype=wp.vec3),
