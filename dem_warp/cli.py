@@ -228,8 +228,12 @@ def _dispatch(a):
         return 0
     if a.cmd == "vtk":
         from .vtk import export_snapshots
-        for p in export_snapshots(a.run, a.out):
+        paths = export_snapshots(a.run, a.out)
+        for p in paths:
             print(p)
+        if not paths:
+            print(f"dem-warp vtk: {a.run} holds no snapshot taken yet (the run stopped before "
+                  "output.snapshot_cycle): nothing written", file=sys.stderr)
         return 0
     return 1
 

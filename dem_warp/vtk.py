@@ -29,15 +29,23 @@ def write_vtk_points(path, x, fields: dict):
 
 
 def export_snapshots(run_file, out_dir):
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    with xr.open_dataset(run_file) as ds:
+    """One VTK file per snapshot taken in ``run_file`` (a run file) into ``out_dir``; returns their paths.
+    A missing or unreadable file, or a run without snapshots: ConfigError naming the file."""
+    from .errors import ConfigError
+    try:
+        ds = xr.open_dataset(run_file)
+    except (OSError, ValueError) as e:
+        raise ConfigError("RUN", str(run_file), f"a readable run file (netCDF) ({type(e).__name__}: {e})") from None
+    with ds:
         if "particle_position" not in ds:
-            raise ValueError(f"{run_file} holds no particle snapshots (set output.snapshot_cycle in the scene)")
+            raise ConfigError("RUN", str(run_file), "a run file with particle snapshots: this one has none (set "
+                              "output.snapshot_cycle in the scene, e.g. --set output.snapshot_cycle=1, and rerun)")
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = []
         for s in range(ds.sizes["snapshot"]):
             x = ds.particle_position.isel(snapshot=s).values
-            if not np.isfinite(x).all():
+            if not np.isfinite(x).all():  # not reached by the run (yet)
                 continue
             p = out / f"{Path(run_file).stem}_snap{s:02d}.vtk"
             write_vtk_points(p, x, {"radius": ds.particle_radius.values,

@@ -28,6 +28,8 @@ def synthetic_run(*, amplitude=0.01, frequency=11.0, soil_depth=0.3, duration=1.
     snaps = None
     if particles:
         snaps = {"particle_position": rng.uniform(0, 1, (snapshots, particles, 3)).astype(np.float32),
+                 "particle_velocity": rng.normal(0, 0.01, (snapshots, particles, 3)).astype(np.float32),
+                 "particle_net_force": rng.normal(0, 1, (snapshots, particles, 3)).astype(np.float32),
                  "particle_contact_force": rng.uniform(0, 1, (snapshots, particles)).astype(np.float32),
                  "particle_radius": np.full(particles, 0.004)}
     ds = run_dataset(time=t, distance=d, kind=["probe"] * len(d), pressure=p, board_displacement=disp,
