@@ -21,6 +21,7 @@ time (see :mod:`dem_warp.runner`).
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -59,17 +60,27 @@ def settling_path(cfg: SceneConfig) -> Path:
 _STOP_SETTLE_AFTER = None
 """Stop the settle (KeyboardInterrupt, after saving) once this many steps are taken (tests)."""
 
+_STOP_FILL_AFTER_LAYER = None
+"""Stop the layered fill (KeyboardInterrupt) once this many layers are done and saved (tests)."""
 
-def _load_settling(cfg: SceneConfig, path: Path, log):
-    """(arrays, steps taken) of the unfinished settle at ``path``, None when there is none; a file of another
-    scene or settle key raises OutputError naming it."""
+
+def _load_settling(cfg: SceneConfig, path: Path, log, layered=False):
+    """(arrays, steps taken) of the unfinished settle at ``path`` -- ``layered``: (arrays, attrs) of the
+    unfinished layered fill --, None when there is none; a file of another scene or settle key raises
+    OutputError naming it."""
     if not path.exists():
         return None
     from .errors import OutputError
     arrays, attrs = checkpoint.load(path)
-    if attrs.get("settle_key") != cfg.settle_key() or "settle_steps" not in attrs:
-        raise OutputError(f"{path} is not an unfinished settle of this scene (settle key {attrs.get('settle_key')!r}, "
-                          f"expected {cfg.settle_key()!r}); delete it and prepare again")
+    if (attrs.get("settle_key") != cfg.settle_key() or "settle_steps" not in attrs
+            or layered != ("layers_done" in attrs)):
+        raise OutputError(f"{path} is not an unfinished {'layered fill' if layered else 'settle'} of this scene "
+                          f"(settle key {attrs.get('settle_key')!r}, expected {cfg.settle_key()!r}); delete it and "
+                          "prepare again")
+    if layered:
+        log(f"prepare: continuing the unfinished layered fill {path} after layer {int(attrs['layers_done'])}/"
+            f"{int(attrs['layers'])} ({len(np.asarray(arrays['radius']))} particles)")
+        return arrays, attrs
     done = int(attrs["settle_steps"])
     log(f"prepare: continuing the unfinished settle {path} from t = {float(np.asarray(arrays['time'])[0]):.3f} s "
         f"({done} steps, {len(np.asarray(arrays['radius']))} particles)")
@@ -107,11 +118,12 @@ def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time
     return b.finalize(device)
 
 
-def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log):
+def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log, stop=None):
     """Lower the horizontal plate wall ``w`` at ``speed`` [m/s] onto the bed until its mean pressure over a
     block of steps reaches ``pressure`` [Pa], hold it there for ``hold_time`` [s]; returns the pressure
     reached [Pa] and the plate's height [m].  The plate is moved kinematically between blocks of steps
-    (its mesh is refitted; each block moves it by speed x block x dt, a small fraction of a radius)."""
+    (its mesh is refitted; each block moves it by speed x block x dt, a small fraction of a radius).
+    ``stop``: a StopRequest; once requested, the press ends at the next block with _Stopped."""
     wall = model.walls[w]
     verts = np.asarray(wall.vertices, np.float64).copy()
     area = float(np.prod(verts[:, :2].max(0) - verts[:, :2].min(0)))
@@ -128,11 +140,15 @@ def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log):
         solver.advance(state, contacts, None, block)
         t_press += block * solver.dt
         p_mean = float(wd.impulse.numpy()[w][2]) / (block * solver.dt) / area
+        if stop is not None and stop.requested:
+            raise _Stopped
     held = 0.0
     while held < hold_time:  # at rest under the load
         wd.impulse.zero_()
         solver.advance(state, contacts, None, block)
         held += block * solver.dt
+        if stop is not None and stop.requested:
+            raise _Stopped
     p_mean = float(wd.impulse.numpy()[w][2]) / (block * solver.dt) / area
     return p_mean, float(verts[0, 2])
 
@@ -140,20 +156,70 @@ def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log):
 def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
     """The bench's preparation: the bin filled in layers of prepare.compaction_layer, each settled under
     gravity and then pressed by a plate covering the bin to prepare.compaction_pressure, held for
-    prepare.relax_time and lifted off.  Returns x, radius, v of the bed (not yet struck off) and the
-    rms speed of the last settle."""
+    prepare.relax_time and lifted off.  Returns (model, state, rms speed, steps) of the bed after its last
+    settle, unloaded (not yet struck off).
+
+    Saved after every layer (x, v, radius, the layers done, the steps and the random generator's state) to
+    settling_path(cfg); the next prepare continues from the last layer saved and gives the same bed bit for
+    bit (each layer starts from positions and velocities alone: a fresh model, no contact history).  A SIGTERM
+    or the first Ctrl-C stops at the next block of steps (KeyboardInterrupt), losing at most the layer under
+    way."""
+    pc = cfg.prepare
+    n_layers = int(math.ceil(cfg.fill_height / pc.compaction_layer - 1e-9))
+    x = np.zeros((0, 3))
+    radius = np.zeros(0)
+    v = np.zeros((0, 3))
+    steps_total = 0
+    part = settling_path(cfg)
+    first = 0
+    resumed = _load_settling(cfg, part, log, layered=True)
+    if resumed is not None:
+        arrays, attrs = resumed
+        x, radius, v = (np.asarray(arrays[k], np.float64).reshape(-1, 3) if k != "radius" else
+                        np.asarray(arrays[k], np.float64) for k in ("x", "radius", "v"))
+        first, steps_total = int(attrs["layers_done"]), int(attrs["settle_steps"])
+        rng.bit_generator.state = json.loads(attrs["rng_state"])
+
+    def save(k_done, x, radius, v, steps_total):
+        t0 = time.perf_counter()
+        checkpoint.write_netcdf_atomic(checkpoint.to_dataset({"x": x, "v": v, "radius": radius}, {
+            "kind": "layered fill (prepare, first stage, unfinished)", "scene": cfg.name,
+            "settle_key": cfg.settle_key(), "layers_done": int(k_done), "layers": n_layers,
+            "settle_steps": int(steps_total), "rng_state": json.dumps(rng.bit_generator.state), "device": str(device)}),
+            part)
+        log(f"prepare: saved the fill after layer {k_done}/{n_layers} to {part} ({time.perf_counter() - t0:.1f} s); "
+            "`dem-warp prepare` continues from it")
+
+    stop = StopRequest("prepare: stopping the layered fill at the next block of steps; it continues from the last "
+                       "layer saved (Ctrl-C again: stop now)", lambda m: print(m, file=sys.stderr, flush=True)).install()
+    try:
+        x, radius, v, v_rms, steps_total = _layers(cfg, device, rng, progress, log, threads, x, radius, v, first,
+                                                   n_layers, steps_total, save, stop)
+        # lifted off: the last layer rests unloaded, as the bench's bed does before the test
+        model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare)
+        solver = Solver(model, dt=cfg.settle_dt, threads=threads)
+        state = model.state()
+        contacts = solver.contacts(state)
+        steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
+                              progress=progress, desc="unloaded", stop=stop)
+    except _Stopped:
+        log(f"prepare: stopped; the layered fill continues from {part} next time")
+        raise
+    finally:
+        stop.restore()
+    return model, state, v_rms, steps_total + steps
+
+
+def _layers(cfg, device, rng, progress, log, threads, x, radius, v, first, n_layers, steps_total, save, stop):
+    """Layers ``first`` .. n_layers - 1 of the layered fill onto the bed (x, radius, v); each one saved when
+    done (``save(layers_done, x, radius, v, steps)``); returns (x, radius, v, rms speed, steps)."""
     from . import geometry
     from .model import Wall
     pc = cfg.prepare
     L = np.asarray(cfg.bin.size)
     rmax = cfg.soil.radius * (1 + cfg.soil.radius_spread)
-    n_layers = int(math.ceil(cfg.fill_height / pc.compaction_layer - 1e-9))
-    x = np.zeros((0, 3))
-    radius = np.zeros(0)
-    v = np.zeros((0, 3))
     v_rms = float("nan")
-    steps_total = 0
-    for k in range(n_layers):
+    for k in range(first, n_layers):
         z_top = min((k + 1) * pc.compaction_layer, cfg.fill_height)
         surface = float(np.max(x[:, 2] + radius)) if len(x) else 0.0
         lo = surface + 1.02 * rmax
@@ -176,22 +242,18 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
         state = model.state()
         contacts = solver.contacts(state)
         steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
-                              progress=progress, desc=f"layer {k + 1}/{n_layers}")
+                              progress=progress, desc=f"layer {k + 1}/{n_layers}", stop=stop)
         p, z_plate = _press(model, solver, state, contacts, model.wall_index("compaction_plate"),
-                            pc.compaction_pressure, pc.compaction_speed, pc.relax_time, log)
+                            pc.compaction_pressure, pc.compaction_speed, pc.relax_time, log, stop=stop)
         steps_total += steps
         x = state.x.numpy().astype(np.float64)
         v = state.v.numpy().astype(np.float64)
         log(f"prepare: layer {k + 1}/{n_layers} ({len(x)} particles up to {z_top:.3f} m) pressed to {p / 1e3:.1f} kPa "
             f"(target {pc.compaction_pressure / 1e3:.1f} kPa), plate at {z_plate:.4f} m")
-    # lifted off: the last layer rests unloaded, as the bench's bed does before the test
-    model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare)
-    solver = Solver(model, dt=cfg.settle_dt, threads=threads)
-    state = model.state()
-    contacts = solver.contacts(state)
-    steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
-                          progress=progress, desc="unloaded")
-    return model, state, v_rms, steps_total + steps
+        save(k + 1, x, radius, v, steps_total)
+        if _STOP_FILL_AFTER_LAYER is not None and k + 1 >= _STOP_FILL_AFTER_LAYER:
+            raise _Stopped
+    return x, radius, v, v_rms, steps_total
 
 
 def _progress(total, desc, enabled, initial=0):
@@ -200,21 +262,24 @@ def _progress(total, desc, enabled, initial=0):
 
 
 def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle",
-           done=0, save=None, save_every=600.0, stop_after=None):
+           done=0, save=None, save_every=600.0, stop_after=None, stop=None):
     """Step ``state`` for up to ``t_max`` [s] in blocks of ``check_every`` steps until the rms speed [m/s] falls
     below ``v_rms_stop``; returns (steps, rms speed).  ``done``: steps already taken (a resumed settle; the
     blocks stay where an uninterrupted one has them, so it ends bit-identically).  ``save(k)``: called after a
     block every ``save_every`` seconds of wall time and when stopped (the first Ctrl-C or a SIGTERM end the block),
     with the steps taken so far, before the interruption goes on up as KeyboardInterrupt; ``stop_after``: stop (KeyboardInterrupt) after that many steps
-    (tests)."""
+    (tests).  ``stop``: a StopRequest installed by the caller (the layered fill), checked at each block's end
+    instead of one of the settle's own."""
     steps = int(math.ceil(t_max / solver.dt))
     bar = _progress(steps, desc, progress, initial=done)
     v_rms = float("nan")
     k = int(done)
     t_saved = time.perf_counter()
-    stop = StopRequest(f"{desc}: stopping after this block of {check_every} steps to save the bed (Ctrl-C again: "
-                       "stop now, from the last save)", lambda m: print(m, file=sys.stderr, flush=True))
-    if save is not None:
+    own = stop is None
+    if own:
+        stop = StopRequest(f"{desc}: stopping after this block of {check_every} steps to save the bed (Ctrl-C again: "
+                           "stop now, from the last save)", lambda m: print(m, file=sys.stderr, flush=True))
+    if save is not None and own:
         stop.install()
     try:
         while k < steps:
@@ -240,7 +305,8 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
     finally:
         if bar is not None:
             bar.close()
-        stop.restore()
+        if own:
+            stop.restore()
     return k, v_rms
 
 

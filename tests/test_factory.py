@@ -168,15 +168,25 @@ def test_bed_statistics_of_regular_lattices(lattice, z_expected, phi_expected, t
     assert packing_fraction(cfg, x, r) == pytest.approx(phi, rel=a * np.sum(1 / (hi - lo)))
 
 
-def test_prepare_with_compaction_presses_every_layer_to_the_target(tmp_path):
+_LAYERED = ["prepare.compaction_pressure='5 kPa'", "prepare.compaction_layer='20 mm'"]  # 4 layers
+
+
+@pytest.fixture(scope="module")
+def layered_ref(tmp_path_factory):
+    """The tiny scene prepared with compaction, uninterrupted, once a module: (cfg, path, log lines)."""
+    cfg = tiny(tmp_path_factory.mktemp("layered"), _LAYERED)
+    msgs = []
+    path = prepare(cfg, "cpu", progress=False, log=msgs.append)
+    return cfg, path, msgs
+
+
+def test_prepare_with_compaction_presses_every_layer_to_the_target(layered_ref, tmp_path):
     """prepare.compaction_pressure: the bin fills in layers of compaction_layer, each pressed by a plate
     until the plate's mean pressure over a block of steps reaches the target (closed loop: the log names
     the pressure reached, >= the target and within the last block's rise), then the bed is struck off at
     the fill height as without compaction; the settled stage records the compaction."""
     import re
-    cfg = tiny(tmp_path, ["prepare.compaction_pressure='5 kPa'", "prepare.compaction_layer='20 mm'"])
-    msgs = []
-    path = prepare(cfg, "cpu", progress=False, log=msgs.append)
+    cfg, path, msgs = layered_ref
     layers = [m for m in msgs if re.match(r"prepare: layer \d/\d \(", m)]
     assert len(layers) == 4  # ceil(0.07 m / 20 mm)
     counts = [int(re.search(r"\((\d+) particles", m).group(1)) for m in layers]
@@ -313,3 +323,62 @@ def test_prepare_numbers_the_bed_along_its_cells(tmp_path):
     assert abs(attf["packing_fraction"] - attm["packing_fraction"]) < 1e-3
     with pytest.raises(ConfigError, match="prepare.order"):
         tiny(tmp_path, ["prepare.order=hilbert"])
+
+
+
+
+def test_an_interrupted_layered_fill_continues_bit_identically(layered_ref, tmp_path, monkeypatch):
+    """The compaction fill is saved after every layer (positions, velocities, the layers done, the random
+    generator's state); stopped after layer 2 of 4, the next prepare continues from it ("after layer 2/4")
+    and the settled bed equals an uninterrupted one bit for bit; the unfinished file is then removed."""
+    import re
+    a_ref, at_ref = _settled_arrays(layered_ref[0])
+    cfg = tiny(tmp_path / "cut", _LAYERED)
+    monkeypatch.setattr(factory, "_STOP_FILL_AFTER_LAYER", 2)
+    msgs = []
+    with pytest.raises(KeyboardInterrupt):
+        factory.prepare(cfg, "cpu", progress=False, log=msgs.append)
+    assert sum("saved the fill after layer" in m for m in msgs) == 2
+    part = factory.settling_path(cfg)
+    _, pattrs = checkpoint.load(part)
+    assert pattrs["layers_done"] == 2 and pattrs["layers"] == 4 and not factory.settled_path(cfg).exists()
+    monkeypatch.setattr(factory, "_STOP_FILL_AFTER_LAYER", None)
+    msgs = []
+    factory.prepare(cfg, "cpu", progress=False, log=msgs.append)
+    assert any("continuing the unfinished layered fill" in m and "after layer 2/4" in m for m in msgs), msgs
+    assert sum(bool(re.match(r"prepare: layer \d/\d \(", m)) for m in msgs) == 2  # layers 3 and 4 only
+    assert not part.exists()
+    a, at = _settled_arrays(cfg)
+    assert at["settle_time"] == at_ref["settle_time"] and at["settle_rms_speed"] == at_ref["settle_rms_speed"]
+    for k in ("x", "v", "radius"):
+        assert np.array_equal(a[k], a_ref[k]), k
+
+
+def test_sigterm_in_a_layer_stops_the_fill_keeping_the_layers_done(tmp_path, monkeypatch):
+    """A SIGTERM while layer 2 is pressed: the press ends at its next block, prepare stops with
+    KeyboardInterrupt, the file holds layer 1 (the one under way is lost, no more), the handler is restored;
+    and a settle file (no layers) where a layered fill is expected is refused by name."""
+    import signal
+    cfg = tiny(tmp_path, _LAYERED)
+    press = factory._press
+    calls = []
+
+    def press_and_stop(*a, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            signal.raise_signal(signal.SIGTERM)
+        return press(*a, **kw)
+
+    monkeypatch.setattr(factory, "_press", press_and_stop)
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        factory.prepare(cfg, "cpu", progress=False, log=lambda m: None)
+    assert signal.getsignal(signal.SIGTERM) is before and len(calls) == 2
+    arrays, attrs = checkpoint.load(factory.settling_path(cfg))
+    assert attrs["layers_done"] == 1
+    plain = tiny(tmp_path / "plain")
+    part = factory.settling_path(plain)
+    part.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint.write_netcdf_atomic(checkpoint.to_dataset(arrays, dict(attrs, settle_key=plain.settle_key())), part)
+    with pytest.raises(OutputError, match=part.name):
+        factory.prepare(plain, "cpu", progress=False, log=lambda m: None)
