@@ -57,6 +57,23 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="la
     return model, state, solver, contacts, bl
 
 
+def time_blocks(solver, state, contacts, bonds, steps, warmup, repeat, device) -> tuple[float, float]:
+    """(median wall time [s] of ``repeat`` blocks of ``steps`` steps, each one ``Solver.advance`` call, after
+    ``warmup`` steps and one untimed block that captures the block's graph where graphs are on; neighbour
+    rebuilds a timed block)."""
+    solver.advance(state, contacts, bonds, warmup)
+    solver.advance(state, contacts, bonds, steps)
+    wp.synchronize_device(device)
+    r0 = contacts.rebuild_count
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        solver.advance(state, contacts, bonds, steps)
+        wp.synchronize_device(device)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), (contacts.rebuild_count - r0) / repeat
+
+
 def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice",
             layout="full"):
     """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
@@ -64,20 +81,10 @@ def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=No
     Each block is one ``Solver.advance`` call: with graphs, one captured graph
     of ``steps`` steps (captured in the warm-up), replayed."""
     model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order, layout)
-    solver.advance(state, contacts, bl, warmup)
-    solver.advance(state, contacts, bl, steps)  # captures the block's graph
-    wp.synchronize_device(device)
-    r0 = contacts.rebuild_count
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        solver.advance(state, contacts, bl, steps)
-        wp.synchronize_device(device)
-        times.append(time.perf_counter() - t0)
-    el = float(np.median(times))
+    el, rebuilds = time_blocks(solver, state, contacts, bl, steps, warmup, repeat, device)
     nb = bl.count / model.particle_count if bl else 0.0
     return dict(n=model.particle_count, bonds_per_particle=2 * nb, steps=steps, seconds=el,
-                psps=model.particle_count * steps / el, rebuilds=(contacts.rebuild_count - r0) / repeat,
+                psps=model.particle_count * steps / el, rebuilds=rebuilds,
                 graph=solver.graph, slot_major=contacts.slot_major)
 
 

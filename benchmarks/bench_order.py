@@ -5,17 +5,17 @@ order of broadphase.spatial_order, the same particles, bonds formed afresh in ea
         --scene scenes/study.toml --steps 20 --threads 1 2
 
 The bed: a settled stage (x, radius) or a 0-moment state of a scene.  Each row: a fresh model at rest
-(board still), the bonds of the scene formed, ``--warmup`` steps, then ``--steps`` timed (median of
-``--repeat`` blocks).  Prints a table of particle-steps/s.
+(board still), the bonds of the scene formed, ``--warmup`` steps and one untimed block, then ``--steps`` timed
+(median of ``--repeat`` blocks; bench_bed.time_blocks).  Prints a table of particle-steps/s.
 """
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import warp as wp
 
+from bench_bed import time_blocks
 from dem_warp import checkpoint
 from dem_warp.broadphase import spatial_order
 from dem_warp.factory import build_model
@@ -44,15 +44,7 @@ def measure(cfg, x, r, order, device, threads, steps, warmup, repeat):
         bonds = Bonds.form(model, state, contacts, params,
                            contact_radius=cfg.soil.bonds.contact_radius_factor * model.radius_np,
                            materials=[model.material_table.id(cfg.soil.material)])
-    solver.advance(state, contacts, bonds, warmup)
-    wp.synchronize_device(device)
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        solver.advance(state, contacts, bonds, steps)
-        wp.synchronize_device(device)
-        times.append(time.perf_counter() - t0)
-    el = float(np.median(times))
+    el, _ = time_blocks(solver, state, contacts, bonds, steps, warmup, repeat, device)
     return model.particle_count, (bonds.count if bonds else 0), el, model.particle_count * steps / el
 
 
