@@ -8,8 +8,8 @@ at its next safe point -- where it can save what it has -- and a second Ctrl-C s
     finally:
         stop.restore()
 
-Used by ``factory.settle`` (ends the block of steps and saves the settling bed) and ``runner.Run`` (ends the
-sample and saves a checkpoint).  Signal handlers can only be set in the main thread; elsewhere (a sweep's
+Used by ``factory.settle`` (ends the block of steps and saves the settling bed), the layered compaction fill
+(ends at the next block; the last layer is saved) and ``runner.Run`` (ends the sample and saves a checkpoint).  Signal handlers can only be set in the main thread; elsewhere (a sweep's
 worker thread) ``install`` does nothing and the signals keep their usual effect.
 """
 from __future__ import annotations

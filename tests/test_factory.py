@@ -318,13 +318,11 @@ def test_prepare_numbers_the_bed_along_its_cells(tmp_path):
         x = np.asarray(beds[order][0]["x"], float)
         assert len(x) == len(xs)
         assert np.abs(x - xs[p]).max() < 0.2 * r, order  # each particle where the stage put it, renumbered
-    (af, attf), (am, attm) = beds["fill"], beds["morton"]
+    attf, attm = beds["fill"][1], beds["morton"][1]
     assert abs(attf["bond_count"] - attm["bond_count"]) <= 0.01 * attf["bond_count"]
     assert abs(attf["packing_fraction"] - attm["packing_fraction"]) < 1e-3
     with pytest.raises(ConfigError, match="prepare.order"):
         tiny(tmp_path, ["prepare.order=hilbert"])
-
-
 
 
 def test_an_interrupted_layered_fill_continues_bit_identically(layered_ref, tmp_path, monkeypatch):
@@ -357,7 +355,7 @@ def test_an_interrupted_layered_fill_continues_bit_identically(layered_ref, tmp_
 def test_sigterm_in_a_layer_stops_the_fill_keeping_the_layers_done(tmp_path, monkeypatch):
     """A SIGTERM while layer 2 is pressed: the press ends at its next block, prepare stops with
     KeyboardInterrupt, the file holds layer 1 (the one under way is lost, no more), the handler is restored;
-    and a settle file (no layers) where a layered fill is expected is refused by name."""
+    and that layered-fill file where a plain (unlayered) settle is expected is refused by name."""
     import signal
     cfg = tiny(tmp_path, _LAYERED)
     press = factory._press
