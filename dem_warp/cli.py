@@ -5,7 +5,7 @@
     dem-warp run      SCENE [--set k=v] [--device cuda:0] [--resume] [--out FILE]
     dem-warp sweep    SCENE [--factors amplitude frequency depth] [--distances] [--resume] [--workers N|gpu]
     dem-warp calibrate CALIBRATION.toml [--workers N | --scheduler ADDR]   fit soil parameters to a bench table
-    dem-warp analyze  RUNS... --out DIR
+    dem-warp analyze  RUNS... --out DIR [--cycles N] [--partial]
     dem-warp vtk      RUN.nc --out DIR   particle snapshots for ParaView
 """
 from __future__ import annotations
@@ -132,6 +132,8 @@ def main(argv=None):
     p.add_argument("--terms", type=int, default=2, help="exponential terms of the attenuation fit (1-3)")
     p.add_argument("--cycles", type=int, default=5, help="stable excitation cycles whose maxima give the peak "
                                                         "pressure (the study: 5; the run needs one more, the transient)")
+    p.add_argument("--partial", action="store_true", help="analyze incomplete runs (stopped or still going) over "
+                                                         "the samples written so far, instead of skipping them")
     p = sub.add_parser("vtk", help="particle snapshots of a run as VTK files")
     p.add_argument("run", help="run file (netCDF) with particle snapshots")
     p.add_argument("--out", required=True, help="folder for the VTK files")
@@ -224,7 +226,7 @@ def _dispatch(a):
             p = Path(r)
             files += sorted(p.glob("*.nc")) if p.is_dir() else [p]
         files = [f for f in files if not f.name.endswith(".ckpt.nc")]
-        analyze_runs(files, a.out, cutoff=a.cutoff, terms=a.terms, cycles=a.cycles)
+        analyze_runs(files, a.out, cutoff=a.cutoff, terms=a.terms, cycles=a.cycles, partial=a.partial)
         return 0
     if a.cmd == "vtk":
         from .vtk import export_snapshots

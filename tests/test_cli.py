@@ -132,6 +132,42 @@ def test_analyze_skips_an_incomplete_run_and_names_it(tmp_path):
     assert len(tab.run.unique()) == 2
 
 
+def test_analyze_partial_reads_an_incomplete_run_over_what_it_holds(tmp_path):
+    """A run stopped (or still going) at sample 400 of 1000 holds floor(0.4 s x 11 Hz) = 4 whole cycles:
+    `dem-warp analyze --partial --cycles 3` gives the peaks of cycles 1-3, the same as the complete run's
+    record cut at 0.4 s gives with start_cycle=1 (p = P(d) s(t), s of unit peak: peak = P(d) to the
+    sampling's 1 - cos(2 pi f / f_s / 2) ~ 6e-4); the log and summary.json say it is incomplete, and
+    without --partial the run is skipped with a hint naming the option."""
+    import json
+
+    import pandas as pd
+
+    from dem_warp.analysis import peak_pressure
+    from dem_warp.cli import main
+    full = synthetic_run(distances=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5))
+    cut = full.isel(time=slice(0, 400))
+    cut.attrs.update(complete=0, samples_written=400)
+    f = tmp_path / "stopped.nc"
+    cut.to_netcdf(f)
+    msgs = []
+    from dem_warp.analysis.report import analyze_runs
+    with pytest.raises(ConfigError, match="long enough"):
+        analyze_runs([f], tmp_path / "skip", log=msgs.append)
+    assert "--partial" in msgs[0] and "400 of 1000 samples" in msgs[0]
+    assert main(["analyze", str(f), "--out", str(tmp_path / "rep"), "--partial", "--cycles", "3"]) == 0
+    tab = pd.read_csv(tmp_path / "rep" / "peak_pressure.csv").sort_values("distance")
+    want = peak_pressure(full.pressure.isel(time=slice(0, 400)), 11.0, cycles=3, start_cycle=1)
+    np.testing.assert_allclose(tab.peak_pressure_Pa.values, want.values, rtol=1e-12)
+    np.testing.assert_allclose(tab.peak_pressure_Pa.values, 40e3 * np.exp(-8.0 * tab.distance.values), rtol=1e-3)
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert summary["incomplete"] == {str(f): {"samples_written": 400, "samples_due": 1000}}
+    # too little even for --partial: named, with what would do
+    msgs = []
+    with pytest.raises(ConfigError):
+        analyze_runs([f], tmp_path / "rep2", partial=True, log=msgs.append)
+    assert "wait for more of the run" in msgs[-1] and "--cycles 3" in msgs[-1]
+
+
 def test_prepare_that_times_out_moving_says_so_and_records_it(tmp_path):
     from dem_warp import checkpoint
     from dem_warp.factory import prepare

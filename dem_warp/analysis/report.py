@@ -43,31 +43,46 @@ def _gradients(tab):
     return pd.DataFrame(rows, columns=["factor", "level_low", "level_high", "distance_m", "gradient", "units"])
 
 
-def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_distance=0.25, log=print):
+def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_distance=0.25, partial=False,
+                 log=print):
     """Peak table, attenuation fits and transmission distances, dominant
-    frequencies, diffusion angles and figures for the given run files."""
+    frequencies, diffusion angles and figures for the given run files.
+
+    An incomplete run file (a run stopped or still going: attribute ``complete`` 0) is skipped with a warning,
+    unless ``partial``: then the samples written so far are analyzed as a run of that duration, the log says so,
+    and ``summary.json`` lists it under ``incomplete`` with its samples written and due."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = [Path(f) for f in files]
-    kept = []
+    kept, incomplete = [], {}
     for f in files:
         try:
             with xr.open_dataset(f) as ds:
                 total = round(float(ds.attrs.get("duration", 0)) * float(ds.attrs.get("sample_rate", 0)))
                 done = int(ds.attrs.get("complete", 0)), int(ds.attrs.get("samples_written", 0)), total
                 duration, freq = float(ds.attrs.get("duration", 0)), float(ds.attrs.get("frequency", 0))
+                rate = float(ds.attrs.get("sample_rate", 0))
         except (OSError, ValueError) as e:
             log(f"analyze: warning: skipped {f}: not a readable run file ({e})")
             continue
         if done[0] != 1:
-            log(f"analyze: warning: skipped {f}: incomplete run ({done[1]} of {done[2]} samples written; "
-                "finish it with `dem-warp run ... --resume`)")
-            continue
+            if not partial or done[1] < 1 or not rate > 0:
+                log(f"analyze: warning: skipped {f}: incomplete run ({done[1]} of {done[2]} samples written; "
+                    "finish it with `dem-warp run ... --resume`" + (", or analyze what it holds with --partial)"
+                                                                     if not partial else ")"))
+                continue
+            duration = done[1] / rate  # [s] what the file holds so far
+            log(f"analyze: warning: {f} is incomplete: analyzing its first {done[1]} of {done[2]} samples "
+                f"({duration:g} s of {done[2] / rate:g} s)")
+            incomplete[str(f)] = {"samples_written": done[1], "samples_due": done[2]}
         whole = math.floor(duration * freq + 1e-9)
         if whole < cycles + 1:  # the first cycle is the transient (core.peak_pressure)
             log(f"analyze: warning: skipped {f}: its {duration:g} s at {freq:g} Hz hold {whole} whole cycle(s), the "
-                f"peak pressure needs {cycles + 1} ({cycles} stable after the first): run it for time.duration >= "
-                f"{(cycles + 1) / freq:.3g} s" + (f", or analyze with --cycles {whole - 1}" if whole >= 2 else ""))
+                f"peak pressure needs {cycles + 1} ({cycles} stable after the first): "
+                + ("wait for more of the run" if str(f) in incomplete else
+                   f"run it for time.duration >= {(cycles + 1) / freq:.3g} s")
+                + (f", or analyze with --cycles {whole - 1}" if whole >= 2 else ""))
+            incomplete.pop(str(f), None)
             continue
         kept.append(f)
     if not kept:
@@ -128,7 +143,8 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     ax.set_xlabel("vibration distance L [mm]")
     ax.set_ylabel("peak pressure [kPa]")
     ax.set_yscale("log")  # the near field spans decades above the far field and the cut-off
-    ax.set_title("peak pressure against vibration distance: sum-of-exponentials fits", fontsize=9)
+    part = f"\n(incomplete runs, their samples so far: {', '.join(Path(k).stem for k in incomplete)})" if incomplete else ""
+    ax.set_title("peak pressure against vibration distance: sum-of-exponentials fits" + part, fontsize=9)
     ax.legend(fontsize=5.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     fig.savefig(out / "attenuation.png", dpi=130, bbox_inches="tight")
@@ -149,7 +165,7 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
                          ratio=fr / exc if exc else np.nan, peaks=len(spectral_peaks(sp))))
         figures.plot_spectrum(sp, spectral_peaks(sp), ax=ax, label=f"{r} at {d * 1000:.0f} mm")
     pd.DataFrame(rows).to_csv(out / "spectra.csv", index=False)
-    ax.set_title(f"pressure spectra at the channel nearest {spectrum_distance * 1000:.0f} mm", fontsize=9)
+    ax.set_title(f"pressure spectra at the channel nearest {spectrum_distance * 1000:.0f} mm" + part, fontsize=9)
     if rows:
         ax.legend(fontsize=5.5)
     fig.tight_layout()
@@ -193,6 +209,6 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
         angles.append(row)
     pd.DataFrame(angles).to_csv(out / "diffusion_angles.csv", index=False)
     (out / "summary.json").write_text(json.dumps({"runs": [str(f) for f in files], "cutoff_Pa": cutoff, "terms": terms,
-                                                  "cycles": cycles}, indent=2))
+                                                  "cycles": cycles, "incomplete": incomplete}, indent=2))
     log(f"analyze: wrote tables and figures to {out}")
     return out
