@@ -88,6 +88,37 @@ def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=No
                 graph=solver.graph, slot_major=contacts.slot_major)
 
 
+def paired(n, device, bonds, steps, warmup, repeat, configs, order="lattice"):
+    """The configurations' blocks alternated round by round (each round times one block of each, in order),
+    so that a machine whose speed drifts -- this project's 2-core VM runs one thread at times twice as fast as
+    at others (BENCHMARKS.md) -- slows every configuration of a round alike.  ``configs``: (label, graph,
+    threads, layout) tuples, the first the reference.  Returns one dict per configuration: the median
+    particle-steps/s and the median, 25th and 75th percentile over the rounds of its speed over the
+    reference's in the same round."""
+    runs = []
+    for label, graph, threads, layout in configs:
+        model, state, solver, contacts, bl = build(n, device, bonds, graph, None, threads, order, layout)
+        solver.advance(state, contacts, bl, warmup)
+        solver.advance(state, contacts, bl, steps)  # captures the block's graph where graphs are on
+        runs.append((label, model, state, solver, contacts, bl))
+    times = np.zeros((repeat, len(runs)))
+    for k in range(repeat):
+        for j, (_, _, state, solver, contacts, bl) in enumerate(runs):
+            wp.synchronize_device(device)
+            t0 = time.perf_counter()
+            solver.advance(state, contacts, bl, steps)
+            wp.synchronize_device(device)
+            times[k, j] = time.perf_counter() - t0
+    out = []
+    for j, (label, model, *_rest, bl) in enumerate(runs):
+        ratio = times[:, 0] / times[:, j]
+        out.append(dict(label=label, n=model.particle_count, psps=model.particle_count * steps / np.median(times[:, j]),
+                        ratio=float(np.median(ratio)), q25=float(np.percentile(ratio, 25)),
+                        q75=float(np.percentile(ratio, 75)), bonds_per_particle=2 * bl.count / model.particle_count
+                        if bl else 0.0))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cpu")
@@ -109,12 +140,26 @@ def main(argv=None):
     ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
                     help="particle numbering: lattice (z fastest, spatially coherent) or random (the same bed, "
                          "numbered at random: what a bed that has moved looks like to the gathers)")
+    ap.add_argument("--paired", action="store_true",
+                    help="alternate the default serial step and each --threads count (slab layout) block by block, "
+                         "--repeat rounds, and print each one's speed over the serial step in the same round")
     a = ap.parse_args(argv)
     wp.init()
     dev = wp.get_device(a.device)
     name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}"
           + ("  (* random particle order)" if a.order != "lattice" else ""))
+    if a.paired:
+        configs = [("serial (default)", None, None, "full")] + [(f"threads={t} (slab)", None, t, "slab")
+                                                                for t in a.threads if t]
+        print(f"{'mode':<10} {'configuration':<18} {'particles':>10} {'bonds/p':>8} {'steps':>6} "
+              f"{'particle-steps/s':>17} {'x serial, median (IQR) of ' + str(a.repeat) + ' rounds':>36}")
+        for n in a.n:
+            for mode in a.modes:
+                for r in paired(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, configs, a.order):
+                    print(f"{mode:<10} {r['label']:<18} {r['n']:>10} {r['bonds_per_particle']:>8.2f} {a.steps:>6} "
+                          f"{r['psps']:>17.3e} {r['ratio']:>14.2f} ({r['q25']:.2f}-{r['q75']:.2f})", flush=True)
+        return
     graphs = {"auto": [None], "on": [True], "off": [False], "both": [False, True]}[a.graph]
     layouts = {"auto": [None], "slot": [True], "particle": [False], "both": [False, True]}[a.layout]
     print(f"{'mode':<10} {'threads':>7} {'graph':>5} {'slots':>8} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")

@@ -2,6 +2,7 @@
 
     python benchmarks/profile_step.py --device cuda:0 --n 1000000 --bonds
     python benchmarks/profile_step.py --device cpu --n 25000 --bonds
+    python benchmarks/profile_step.py --device cpu --n 25000 --bonds --threads 1   # the slab layout's kernels
 
 Steps run eagerly (Solver.step, graphs off) so each kernel is its own
 launch.  On CUDA the times come from Warp's activity timing
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import threading
 import time
 
 import warp as wp
@@ -31,9 +33,12 @@ def main():
     ap.add_argument("--n", type=int, default=25000)
     ap.add_argument("--bonds", action="store_true")
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--threads", type=int, default=0, help="the threaded CPU step (slab layout) on N threads; with "
+                                                          "N > 1 one row per kernel and thread, [k] (0: serial)")
     a = ap.parse_args()
     wp.init()
-    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False)
+    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False, threads=a.threads or None,
+                                               layout="slab" if a.threads else "full")
     for _ in range(20):
         solver.step(state, contacts, bl)
     wp.synchronize_device(a.device)
@@ -53,7 +58,9 @@ def main():
         def timed(kernel, *args, **kw):
             s = time.perf_counter()
             out = real(kernel, *args, **kw)
-            per[kernel.key] += (time.perf_counter() - s) * 1e3
+            th = threading.current_thread().name
+            per[kernel.key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] += \
+                (time.perf_counter() - s) * 1e3
             return out
         wp.launch = timed
         try:
@@ -63,13 +70,13 @@ def main():
             wp.launch = real
     wall = (time.perf_counter() - t0) / a.steps * 1e3
     n = model.particle_count
-    total = sum(per.values()) / a.steps
+    total = sum(per.values()) / a.steps  # with threads: the threads' busy times added
     print(f"# profile_step  device={a.device} ({dev.name})  particles={n}  bonds={'yes' if a.bonds else 'no'}  "
-          f"steps={a.steps}  wall {wall:.3f} ms/step, kernels {total:.3f} ms/step  rebuilds={contacts.rebuild_count}")
+          f"threads={a.threads or 'serial'}  steps={a.steps}  wall {wall:.3f} ms/step, kernels {total:.3f} ms/step  rebuilds={contacts.rebuild_count}")
     print(f"{'kernel':40s} {'ms/step':>9s} {'share':>6s} {'B/p-step':>9s} {'GB/s':>8s}")
     for name, ms in sorted(per.items(), key=lambda kv: -kv[1]):
         ms /= a.steps
-        key = next((k for k in MODEL if k in name), None)
+        key = next((k for k in MODEL if k in name), None) if "[" not in name else None  # a thread's part: no model
         b = MODEL[key][0 if a.bonds else 1] if key else None
         bw = f"{b * n / (ms * 1e-3) / 1e9:8.0f}" if b else f"{'':>8s}"
         print(f"{name[:40]:40s} {ms:9.4f} {ms / total:6.1%} {b if b else '':>9} {bw}")

@@ -9,6 +9,12 @@ neighbours' positions, ~200 bytes per item).  Each is timed as one launch over a
 N launches over N ranges from N threads (concurrent.futures), alternated, median of --repeat rounds.
 
     python benchmarks/thread_overlap.py [--n 2000000] [--threads 2] [--repeat 7]
+    python benchmarks/thread_overlap.py --n 25000 --distribution 30 --launches 20
+
+``--distribution TRIALS`` asks whether one thread's speed is steady: per kernel, TRIALS rounds of
+``--launches`` back-to-back launches over all items from one thread pinned to each CPU in turn, then over
+the halves from two threads pinned one to a CPU, and prints min / quartiles / max of the time per launch
+(Linux: os.sched_setaffinity on the calling thread).
 """
 import argparse
 import statistics
@@ -54,6 +60,9 @@ def main():
     ap.add_argument("--n", type=int, default=2_000_000, help="items per kernel")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--distribution", type=int, default=0, metavar="TRIALS",
+                    help="pinned one- and two-thread launches, TRIALS alternated rounds: the spread of each")
+    ap.add_argument("--launches", type=int, default=20, help="launches per round of --distribution")
     a = ap.parse_args()
     wp.init()
     d = "cpu"
@@ -73,6 +82,8 @@ def main():
         "gather (16 neighbours)": lambda lo, hi: wp.launch(gather_kernel, hi - lo, inputs=[xs, nb, fs, K, lo], device=d),
     }
     cut = np.linspace(0, n, T + 1).astype(int)
+    if a.distribution:
+        return distribution(kernels, n, T, a.distribution, a.launches)
     pool = ThreadPoolExecutor(T)
     print(f"Warp {wp.__version__}, {n} items, {T} threads, median of {a.repeat}")
     print("| kernel | 1 thread [ms] | %d threads [ms] | speed-up |" % T)
@@ -89,6 +100,45 @@ def main():
             many.append(time.perf_counter() - t)
         t1, tn = statistics.median(one), statistics.median(many)
         print(f"| {name} | {t1 * 1e3:.1f} | {tn * 1e3:.1f} | {t1 / tn:.2f}x |")
+
+
+def distribution(kernels, n, T, trials, launches):
+    """Time per launch of one thread pinned to each CPU and of T threads pinned one to a CPU (over the T
+    ranges), the rounds alternated; a table of min / 25 % / median / 75 % / max [ms]."""
+    import os
+    import threading
+    cpus = sorted(os.sched_getaffinity(0))[:T]
+    cut = np.linspace(0, n, T + 1).astype(int)
+
+    def pinned(run, lo, hi, cpu):
+        os.sched_setaffinity(0, {cpu})  # 0: the calling thread
+        for _ in range(launches):
+            run(lo, hi)
+
+    def timed(jobs):
+        ths = [threading.Thread(target=pinned, args=j) for j in jobs]
+        t = time.perf_counter()
+        for th in ths:
+            th.start()
+        for th in ths:
+            th.join()
+        return (time.perf_counter() - t) / launches
+    print(f"Warp {wp.__version__}, {n} items, {trials} alternated rounds of {launches} launches, time per launch [ms]")
+    print("| kernel | threads (CPUs) | min | 25 % | median | 75 % | max |")
+    print("|---|---|---|---|---|---|---|")
+    for name, run in kernels.items():
+        run(0, n)  # compile, warm
+        rows = {f"1 (CPU {c})": [] for c in cpus}
+        rows[f"{T} (CPUs {', '.join(map(str, cpus))})"] = []
+        for _ in range(trials):
+            for c in cpus:
+                rows[f"1 (CPU {c})"].append(timed([(run, 0, n, c)]))
+            rows[f"{T} (CPUs {', '.join(map(str, cpus))})"].append(
+                timed([(run, int(cut[k]), int(cut[k + 1]), cpus[k]) for k in range(T)]))
+        for label, v in rows.items():
+            v = np.asarray(v) * 1e3
+            q = np.percentile(v, [0, 25, 50, 75, 100])
+            print(f"| {name} | {label} | " + " | ".join(f"{x:.2f}" for x in q) + " |")
 
 
 if __name__ == "__main__":
