@@ -247,3 +247,42 @@ def test_report_skips_a_run_too_short_for_the_peak_cycles_by_name(tmp_path):
     with pytest.raises(ConfigError, match="long enough to analyze"):
         analyze_runs([short], tmp_path / "report2", log=lambda m: None)
     analyze_runs([short], tmp_path / "report3", cycles=2, log=lambda m: None)  # 3 whole cycles: 2 stable
+
+
+def test_report_gives_the_scatter_of_every_headline_number_over_runs_of_one_condition(tmp_path):
+    """Three runs of one condition (a sensitivity set: other seeds, dt, probe radius) with peaks s P(d),
+    P(d) = 40 kPa exp(-8 d), s = 1.0, 1.1, 0.9, and one run of another condition.  headline.csv: each run's
+    transmission distance at 5 kPa from its own fit, ln(8 s) / 8 (1-term data, 2-term fit: to the fit's
+    tolerance, 1e-4 relative), its interface pressure s x 40 kPa and peaks; scatter.csv: for the shared
+    condition only, every quantity's spread -- the peaks' (max - min) / mean = (1.1 - 0.9) / 1.0 = 0.2 and
+    standard deviation 0.1 x mean (sample std of 0.9, 1.0, 1.1) to the sampling of the sine's peak --
+    with each run's value; attenuation.csv counts the runs it fitted as their mean."""
+    import pandas as pd
+
+    from dem_warp.analysis.report import analyze_runs
+    files = []
+    for k, s in enumerate((1.0, 1.1, 0.9)):
+        ds = synthetic_run(distances=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6), peak=lambda d, s=s: s * 40e3 * np.exp(-8.0 * d))
+        files.append(tmp_path / f"seed{k}.nc")
+        ds.to_netcdf(files[-1])
+    synthetic_run(amplitude=0.005, distances=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)).to_netcdf(tmp_path / "other.nc")
+    logs = []
+    analyze_runs(files + [tmp_path / "other.nc"], tmp_path / "rep", log=logs.append)
+    head = pd.read_csv(tmp_path / "rep" / "headline.csv").set_index("run")
+    for k, s in enumerate((1.0, 1.1, 0.9)):
+        assert head.loc[f"seed{k}", "transmission_distance_m"] == pytest.approx(np.log(8 * s) / 8, rel=1e-4)
+        assert head.loc[f"seed{k}", "interface_pressure_Pa"] == pytest.approx(s * 40e3, rel=1e-3)
+        assert head.loc[f"seed{k}", "peak_Pa_at_300mm"] == pytest.approx(s * 40e3 * np.exp(-2.4), rel=1e-3)
+    sc = pd.read_csv(tmp_path / "rep" / "scatter.csv")
+    assert set(sc.amplitude_m) == {0.01}  # the condition of one run has no scatter
+    q = sc.set_index("quantity")
+    assert q.loc["peak_Pa_at_300mm", "runs"] == 3
+    assert q.loc["peak_Pa_at_300mm", "relative_range"] == pytest.approx(0.2, rel=1e-3)
+    assert q.loc["interface_pressure_Pa", "std"] == pytest.approx(0.1 * q.loc["interface_pressure_Pa", "mean"], rel=1e-3)
+    td = [np.log(8 * s) / 8 for s in (1.0, 1.1, 0.9)]
+    assert q.loc["transmission_distance_m", "min"] == pytest.approx(min(td), rel=1e-4)
+    assert q.loc["transmission_distance_m", "max"] == pytest.approx(max(td), rel=1e-4)
+    assert "seed1=" in q.loc["interface_pressure_Pa", "values"]
+    att = pd.read_csv(tmp_path / "rep" / "attenuation.csv").set_index("amplitude_m")
+    assert att.loc[0.01, "runs"] == 3 and att.loc[0.005, "runs"] == 1
+    assert any("scatter.csv" in m for m in logs)

@@ -43,6 +43,57 @@ def _gradients(tab):
     return pd.DataFrame(rows, columns=["factor", "level_low", "level_high", "distance_m", "gradient", "units"])
 
 
+def _headlines(tab, spectra, cutoff, terms):
+    """One row per run of the numbers a reader quotes: the interface pressure (the peak at distance 0), the
+    effective transmission distance and R^2 of the run's own attenuation fit (runs with enough distances),
+    the dominant frequency and amplitude of its spectrum, and its peak at each distance."""
+    spec = {r["run"]: r for r in spectra}
+    rows = []
+    for run, g in tab.groupby("run", sort=False):
+        g = g.sort_values("distance")
+        row = dict(run=run, amplitude_m=float(g.amplitude.iloc[0]), frequency_Hz=float(g.frequency.iloc[0]),
+                   soil_depth_m=float(g.soil_depth.iloc[0]))
+        at0 = g[np.isclose(g.distance, 0.0)]
+        row["interface_pressure_Pa"] = float(at0.peak_pressure_Pa.iloc[0]) if len(at0) else np.nan
+        row["transmission_distance_m"] = row["r2"] = np.nan
+        if len(g) >= 2 * terms + 1:
+            fit = fit_attenuation(g.distance.values, g.peak_pressure_Pa.values, terms=terms)
+            row["transmission_distance_m"], row["r2"] = fit.transmission(cutoff).value, fit.r2
+        sp = spec.get(run, {})
+        row["dominant_Hz"] = sp.get("dominant_Hz", np.nan)
+        row["dominant_amplitude_Pa"] = sp.get("dominant_amplitude_Pa", np.nan)
+        for d, p in zip(g.distance.values, g.peak_pressure_Pa.values):
+            if not np.isclose(d, 0.0):  # distance 0 is the interface pressure, above
+                row[f"peak_Pa_at_{d * 1000:.0f}mm"] = float(p)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _scatter(head):
+    """For every condition (amplitude, frequency, soil depth) that several runs share -- a sensitivity set:
+    other bed seeds, time steps, probe radii -- the spread of each headline number over those runs: one row
+    per condition and quantity with the runs, mean, min, max, standard deviation, (max - min) / |mean| and
+    each run's value."""
+    cols = ["amplitude_m", "frequency_Hz", "soil_depth_m", "quantity", "runs", "mean", "min", "max", "std",
+            "relative_range", "values"]
+    rows = []
+    skip = {"run", "amplitude_m", "frequency_Hz", "soil_depth_m"}
+    for (a, f, h), g in head.groupby(["amplitude_m", "frequency_Hz", "soil_depth_m"]):
+        if len(g) < 2:
+            continue
+        for q in [c for c in head.columns if c not in skip]:
+            v = g[q].values.astype(float)
+            ok = np.isfinite(v)
+            if ok.sum() < 2:
+                continue
+            m = float(v[ok].mean())
+            rows.append(dict(amplitude_m=a, frequency_Hz=f, soil_depth_m=h, quantity=q, runs=int(ok.sum()), mean=m,
+                             min=float(v[ok].min()), max=float(v[ok].max()), std=float(v[ok].std(ddof=1)),
+                             relative_range=float((v[ok].max() - v[ok].min()) / abs(m)) if m else np.nan,
+                             values="; ".join(f"{r}={x:.6g}" for r, x, k in zip(g.run, v, ok) if k)))
+    return pd.DataFrame(rows, columns=cols)
+
+
 def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_distance=0.25, partial=False,
                  log=print):
     """Peak table, attenuation fits and transmission distances, dominant
@@ -124,8 +175,9 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     plt = figures._plt()
     fig, ax = plt.subplots(figsize=(9.5, 4.5))
     for (a, f, h), g in groups:
+        n_runs = int(g.run.nunique())  # several: a sensitivity set or a sensor sweep, fitted as their mean
         g = g.groupby("distance", as_index=False)["peak_pressure_Pa"].mean()
-        row = dict(amplitude_m=a, frequency_Hz=f, soil_depth_m=h, points=len(g))
+        row = dict(amplitude_m=a, frequency_Hz=f, soil_depth_m=h, points=len(g), runs=n_runs)
         if len(g) >= 2 * terms + 1:
             fit = fit_attenuation(g.distance.values, g.peak_pressure_Pa.values, terms=terms)
             td = fit.transmission(cutoff)
@@ -165,6 +217,14 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
                          ratio=fr / exc if exc else np.nan, peaks=len(spectral_peaks(sp))))
         figures.plot_spectrum(sp, spectral_peaks(sp), ax=ax, label=f"{r} at {d * 1000:.0f} mm")
     pd.DataFrame(rows).to_csv(out / "spectra.csv", index=False)
+    head = _headlines(tab, rows, cutoff, terms)
+    head.to_csv(out / "headline.csv", index=False)
+    scatter = _scatter(head)
+    scatter.to_csv(out / "scatter.csv", index=False)
+    if len(scatter):
+        shared = scatter.groupby(["amplitude_m", "frequency_Hz", "soil_depth_m"]).runs.max()
+        log(f"analyze: {len(shared)} condition(s) shared by several runs (up to {int(shared.max())}): attenuation.csv "
+            f"fits their mean; the spread of every headline number over them -> {out / 'scatter.csv'}")
     ax.set_title(f"pressure spectra at the channel nearest {spectrum_distance * 1000:.0f} mm" + part, fontsize=9)
     if rows:
         ax.legend(fontsize=5.5)
