@@ -136,8 +136,9 @@ def test_analyze_partial_reads_an_incomplete_run_over_what_it_holds(tmp_path):
     """A run stopped (or still going) at sample 400 of 1000 holds floor(0.4 s x 11 Hz) = 4 whole cycles:
     `dem-warp analyze --partial --cycles 3` gives the peaks of cycles 1-3, the same as the complete run's
     record cut at 0.4 s gives with start_cycle=1 (p = P(d) s(t), s of unit peak: peak = P(d) to the
-    sampling's 1 - cos(2 pi f / f_s / 2) ~ 6e-4); the log and summary.json say it is incomplete, and
-    without --partial the run is skipped with a hint naming the option."""
+    sampling's 1 - cos(2 pi f / f_s / 2) ~ 6e-4), also beside a complete run of another condition (records
+    of different lengths); the log and summary.json say it is incomplete, and without --partial the run is
+    skipped with a hint naming the option."""
     import json
 
     import pandas as pd
@@ -161,6 +162,13 @@ def test_analyze_partial_reads_an_incomplete_run_over_what_it_holds(tmp_path):
     np.testing.assert_allclose(tab.peak_pressure_Pa.values, 40e3 * np.exp(-8.0 * tab.distance.values), rtol=1e-3)
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     assert summary["incomplete"] == {str(f): {"samples_written": 400, "samples_due": 1000}}
+    # beside a complete run of another condition (records of different lengths): each over its own samples
+    synthetic_run(amplitude=0.005, distances=(0.0, 0.1, 0.2, 0.3, 0.4, 0.5)).to_netcdf(tmp_path / "other.nc")
+    analyze_runs([tmp_path / "other.nc", f], tmp_path / "mixed", cycles=3, partial=True, log=lambda m: None)
+    mixed = pd.read_csv(tmp_path / "mixed" / "peak_pressure.csv")
+    got = mixed[mixed.run == "stopped"].sort_values("distance").peak_pressure_Pa.values
+    np.testing.assert_allclose(got, want.values, rtol=1e-12)
+    assert len(mixed[mixed.run == "other"]) == 6
     # too little even for --partial: named, with what would do
     msgs = []
     with pytest.raises(ConfigError):

@@ -57,8 +57,11 @@ def _headlines(tab, spectra, cutoff, terms):
         row["interface_pressure_Pa"] = float(at0.peak_pressure_Pa.iloc[0]) if len(at0) else np.nan
         row["transmission_distance_m"] = row["r2"] = np.nan
         if len(g) >= 2 * terms + 1:
-            fit = fit_attenuation(g.distance.values, g.peak_pressure_Pa.values, terms=terms)
-            row["transmission_distance_m"], row["r2"] = fit.transmission(cutoff).value, fit.r2
+            try:
+                fit = fit_attenuation(g.distance.values, g.peak_pressure_Pa.values, terms=terms)
+                row["transmission_distance_m"], row["r2"] = fit.transmission(cutoff).value, fit.r2
+            except (RuntimeError, ValueError):  # a run's own fit that does not converge: left NaN, not fatal
+                pass
         sp = spec.get(run, {})
         row["dominant_Hz"] = sp.get("dominant_Hz", np.nan)
         row["dominant_amplitude_Pa"] = sp.get("dominant_amplitude_Pa", np.nan)
@@ -150,7 +153,12 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
                 done = np.isfinite(ds.particle_position.isel(particle=0, axis=0).values)
                 snapshots[f] = [i for i in range(ds.sizes["snapshot"]) if done[i]]
     runs = open_runs(files)
-    peaks = peak_pressure(runs.pressure, runs.frequency, cycles=cycles).compute()
+    if incomplete and runs.sizes["run"] > 1:  # records of different lengths: each run's peak over its own samples
+        peaks = xr.concat([peak_pressure(runs.pressure.sel(run=r).dropna("time", how="all").chunk({"time": -1}),
+                                         runs.frequency.sel(run=r), cycles=cycles).compute()
+                           for r in runs.run.values], dim="run", coords="minimal", compat="override")
+    else:
+        peaks = peak_pressure(runs.pressure, runs.frequency, cycles=cycles).compute()
     peaks = peaks.assign_coords(amplitude=runs.amplitude, frequency=runs.frequency, soil_depth=runs.soil_depth)
     tab = peaks.to_dataframe(name="peak_pressure_Pa").reset_index()
     tab = tab.dropna(subset=["peak_pressure_Pa"])
@@ -210,7 +218,7 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
         if len(avail) == 0:
             continue
         d = avail[np.argmin(np.abs(avail - spectrum_distance))]
-        sp = amplitude_spectrum(p.sel(distance=d).load())
+        sp = amplitude_spectrum(p.sel(distance=d).load().dropna("time"))  # a shorter (incomplete) run: its samples
         fr, am = dominant_frequency(sp)
         exc = float(runs.frequency.sel(run=r))
         rows.append(dict(run=r, distance_m=d, excitation_Hz=exc, dominant_Hz=fr, dominant_amplitude_Pa=am,
