@@ -314,6 +314,19 @@ class Solver:
             self._slab_key = key
         return self._slab
 
+    def _fan_out(self, task, n: int):
+        """task(0), ..., task(n - 1) at once: 1..n-1 on the pool, 0 on the calling thread (one hand-off fewer a
+        stage, none on one thread; the same tasks as on the pool alone, so the same bits); returns when all are
+        done, re-raising the first error after every task has ended."""
+        futures = [self._pool.submit(task, k) for k in range(1, n)]
+        try:
+            task(0)
+        finally:
+            errors = [f.exception() for f in futures]
+        for e in errors:
+            if e is not None:
+                raise e
+
     def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt):
         m = self.model
         n = m.particle_count
@@ -342,7 +355,7 @@ class Solver:
 
         T = self.threads
         for phase in (0, 1):
-            list(self._pool.map(lambda t: work(phase, t), range(T)))
+            self._fan_out(lambda t: work(phase, t), T)
         blo, bhi = sch.far
         if bhi > blo:  # bonds stretched across more than one slab: alone, after both phases
             K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
@@ -364,9 +377,9 @@ class Solver:
             mi = self._acc["moment_impulse"].numpy()[: rows * npr].reshape(rows, npr, 3, 3)
             self.probes.moment_impulse.numpy()[:npr] += mi.sum(0)
         cut = np.linspace(0, n, T + 1).astype(int)
-        list(self._pool.map(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt,
-                                                         chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]),
-                                                         start=int(cut[k]), end=int(cut[k + 1])), range(T)))
+        self._fan_out(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt,
+                                                   chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]),
+                                                   start=int(cut[k]), end=int(cut[k + 1])), T)
         if m.free_walls:
             K.launch_wall_free(state, m, dt=self.dt, halt=halt)
         K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)

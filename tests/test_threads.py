@@ -189,6 +189,28 @@ def test_threads_are_a_cpu_option_with_valid_counts():
         dw.Solver(model, dt=1e-6, threads=2, layout="diagonal")
 
 
+def test_fan_out_runs_task_zero_here_and_waits_for_every_task_before_raising():
+    import threading
+    import time
+    b = builder({"s": SOFT}, {("s", "s"): (0.4, 0.4, 0.1)})
+    b.add_particles([[0.0, 0.0, 0.0]], R, "s")
+    solver = dw.Solver(b.finalize("cpu"), dt=1e-6, threads=3, layout="slab")
+    where, done = {}, []
+
+    def task(k):
+        where[k] = threading.get_ident()
+        if k == 1:
+            raise ValueError("task 1 failed")
+        time.sleep(0.05)  # task 2 still runs when task 1 has failed
+        done.append(k)
+
+    with pytest.raises(ValueError, match="task 1"):
+        solver._fan_out(task, 3)
+    here = threading.get_ident()
+    assert where[0] == here and where[1] != here and where[2] != here  # 1 and 2 on the pool
+    assert sorted(done) == [0, 2]  # both other tasks ended before the error came back
+
+
 def test_auto_threads_step_big_beds_on_every_core_and_small_ones_serially(monkeypatch):
     """threads = "auto": below AUTO_THREADS_MIN_PARTICLES the serial step; at or above it every core the
     process may use, or $DEM_WARP_CORES (how the sweep's workers share a machine) -- in the slab layout."""
