@@ -18,6 +18,8 @@ against arrival.  Prints, per rule, the arrivals, both speeds and the bed's Pois
 
 Velocities, not the probes' stresses: scripts/wave_speed.py's sigma_xz of a vertical push travels at the
 P speed at full scale (docs/stiffness.md), so the S speed is read where no P wave is sent.
+``--frozen-rotation`` sets every particle's 1/I to 0 (the bed translates only), to ask whether its
+rotations are what makes the S wave dispersive.
 """
 import argparse
 import sys
@@ -48,14 +50,17 @@ def default_distances(cfg):
     return p, s
 
 
-def measure(cfg, threads, duration, every, p_dist, s_dist, radius, log=print):
-    """Run the push and return (t [s], P traces [m/s] (len(t), len(p_dist)), S traces (len(t), len(s_dist)),
+def measure(cfg, threads, duration, every, p_dist, s_dist, radius, log=print, frozen_rotation=False):
+    """Run the push (``frozen_rotation``: no particle turns) and return (t [s], P traces [m/s] (len(t), len(p_dist)), S traces (len(t), len(s_dist)),
     P group sizes, S group sizes)."""
     run = Run(cfg, "cpu", progress=False, log=log, threads=threads)
     from dem_warp.solver import load_kernels
     load_kernels(run.device, lambda m: None)
     run._setup(run._initial_arrays())
     state, solver, contacts, bonds = run.state, run.solver, run.contacts, run.bonds
+    if frozen_rotation:  # 1 / I = 0: no torque turns a particle (the integrator's omega += torque / I dt)
+        ii = run.model.particles.inv_inertia
+        ii.assign(np.zeros(ii.shape, np.float32))
     x = state.x.numpy()
     center = np.asarray(cfg.board_center)
     pg = W.axis_groups(x, cfg.board_face_x, center, p_dist, half_length=0.01, radius=radius)
@@ -91,6 +96,8 @@ def main(argv):
     ap.add_argument("--radius", type=float, default=0.02, help="the P cylinders' radius [m]")
     ap.add_argument("--threads", default="auto", help="CPU threads of the run (as dem-warp run --threads)")
     ap.add_argument("--csv", default=None, help="write the traces here")
+    ap.add_argument("--frozen-rotation", action="store_true",
+                    help="no particle turns (1/I = 0): does the particles' rotation make the S wave dispersive?")
     ap.add_argument("--from-csv", default=None, help="read the traces a run wrote with --csv instead of running")
     a = ap.parse_args(argv)
     ov = ["board.frequency=100", "board.amplitude=0.0005", "sensor.enabled=false", "output.snapshot_cycle=-1"]
@@ -104,7 +111,8 @@ def main(argv):
         t, vp, vs = read_csv(a.from_csv, len(p_dist))
         np_ = ns = ["?"] * max(len(p_dist), len(s_dist))
     else:
-        t, vp, vs, np_, ns = measure(cfg, threads, duration, a.every, p_dist, s_dist, a.radius)
+        t, vp, vs, np_, ns = measure(cfg, threads, duration, a.every, p_dist, s_dist, a.radius,
+                                     frozen_rotation=a.frozen_rotation)
     speeds = {}
     for name, rule in (("front", W.first_arrival), ("peak", W.first_peak)):
         ap_ = np.array([rule(t, vp[:, i]) for i in range(len(p_dist))])
@@ -120,8 +128,9 @@ def main(argv):
     for name, (cp, cs) in speeds.items():
         k = (cp / cs) ** 2
         nu = (k - 2.0) / (2.0 * k - 2.0)
-        print(f"{name}: c_P / c_S = {cp / cs:.2f}, Poisson ratio {nu:.2f} from (c_P/c_S)^2 = 2 (1 - nu) / (1 - 2 nu)"
-              + ("" if cp / cs >= np.sqrt(4.0 / 3.0) else " -- below sqrt(4/3): no isotropic elastic solid"))
+        print(f"{name}: c_P / c_S = {cp / cs:.2f}, " + (
+            f"Poisson ratio {nu:.2f} from (c_P/c_S)^2 = 2 (1 - nu) / (1 - 2 nu)" if cp / cs >= np.sqrt(4.0 / 3.0)
+            else "below sqrt(4/3): no isotropic elastic solid has it"))
     print("([n]: particles averaged; front: 20 % of the largest v_x with the push's sign; peak: the first pulse's "
           "maximum)")
     if a.csv and not a.from_csv:
