@@ -286,3 +286,16 @@ def test_report_gives_the_scatter_of_every_headline_number_over_runs_of_one_cond
     att = pd.read_csv(tmp_path / "rep" / "attenuation.csv").set_index("amplitude_m")
     assert att.loc[0.01, "runs"] == 3 and att.loc[0.005, "runs"] == 1
     assert any("scatter.csv" in m for m in logs)
+
+
+def test_pressure_figure_gives_each_of_thirteen_channels_its_own_colour():
+    # the default colour cycle repeats after ten: a study run's 13 channels would share colours
+    import matplotlib
+    matplotlib.use("Agg")
+    from dem_warp.analysis import figures
+    d = tuple(0.05 * k for k in range(13))
+    ds = synthetic_run(frequency=11.0, duration=0.2, distances=d)
+    ax = figures.plot_pressure(ds, title="a run")
+    colours = {tuple(line.get_color()) for line in ax.get_lines()}
+    assert len(ax.get_lines()) == 13 and len(colours) == 13
+    assert ax.get_title() == "a run"

@@ -15,20 +15,25 @@ def _plt():
     return plt
 
 
-def plot_pressure(ds, distances=None, ax=None, kpa=True):
-    """Pressure time series of one run at the chosen distances [m]."""
+def plot_pressure(ds, distances=None, ax=None, kpa=True, title=None):
+    """Pressure time series of one run at the chosen distances [m] (default every channel), one colour per
+    channel from near (dark) to far (light) -- the default colour cycle repeats after ten, and a study run
+    has thirteen -- with the legend beside the axes and ``title`` above them."""
     plt = _plt()
-    ax = ax or plt.subplots(figsize=(8, 3.5))[1]
+    ax = ax or plt.subplots(figsize=(9, 3.5))[1]
     p = ds["pressure"]
     ds_ = p.distance.values if distances is None else distances
-    for d in ds_:
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, max(len(ds_), 1)))
+    for d, c in zip(ds_, colours):
         s = p.sel(distance=d, method="nearest")
         kind = str(s["kind"].values) if "kind" in s.coords else ""
-        ax.plot(p.time, s / (1e3 if kpa else 1), lw=0.9, label=f"{float(s.distance) * 1000:.0f} mm {kind}")
+        ax.plot(p.time, s / (1e3 if kpa else 1), lw=0.9, color=c, label=f"{float(s.distance) * 1000:.0f} mm {kind}")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("pressure [kPa]" if kpa else "pressure [Pa]")
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title, fontsize=9)
     return ax
 
 

@@ -242,10 +242,13 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
     runs.close()  # release the lazily opened files before reopening them one by one (netCDF4/HDF5 handles)
     # pressure time series of the first run, and diffusion angles from snapshots
     with xr.open_dataset(files[0]) as ds0:
-        fig, ax = plt.subplots(figsize=(8, 3.5))
-        figures.plot_pressure(ds0, ax=ax)
+        fig, ax = plt.subplots(figsize=(9, 3.5))
+        done = incomplete.get(str(files[0]))
+        figures.plot_pressure(ds0, ax=ax, title=f"pressure at the board face and the probes: {Path(files[0]).stem}"
+                              + (f"\n(incomplete run: its first {done['samples_written']} of {done['samples_due']} "
+                                 "samples)" if done else ""))
         fig.tight_layout()
-        fig.savefig(out / "pressure_timeseries.png", dpi=130)
+        fig.savefig(out / "pressure_timeseries.png", dpi=130, bbox_inches="tight")
         plt.close(fig)
     angles = []
     for f in files:
