@@ -299,3 +299,18 @@ def test_pressure_figure_gives_each_of_thirteen_channels_its_own_colour():
     colours = {tuple(line.get_color()) for line in ax.get_lines()}
     assert len(ax.get_lines()) == 13 and len(colours) == 13
     assert ax.get_title() == "a run"
+
+
+def test_section_figure_draws_the_dividing_lines_only_inside_the_soil():
+    # a 22.5 deg line from the board at z = 0.1 m would leave a 0.4 m deep bed at x = 0.25 + 0.3 / tan(22.5 deg)
+    import matplotlib
+    matplotlib.use("Agg")
+    from dem_warp.analysis import figures
+    g = np.stack(np.meshgrid(np.linspace(0, 1, 60), [0.3], np.linspace(0, 0.4, 25), indexing="ij"), -1).reshape(-1, 3)
+    snap = {"particle_position": g, "particle_contact_force": np.ones(len(g)), "particle_radius": np.full(len(g), 0.004)}
+    s = np.tan(np.radians(22.5))
+    ax = figures.plot_section(snap, lines={"origin": (0.25, 0.3, 0.1), "upper": (s, 0.0), "lower": (-0.01, 0.0)})
+    z = np.concatenate([line.get_ydata() for line in ax.get_lines()])
+    assert z.max() <= 400.0 + 1e-9 and z.min() >= 0.0
+    x_up = ax.get_lines()[0].get_xdata()
+    assert abs(x_up.max() - (250.0 + 300.0 / s)) < 1000.0 * 0.75 / 199 + 1e-9  # to the grid's spacing

@@ -115,10 +115,13 @@ def plot_section(snapshot, plane="vertical", lines=None, ax=None, half_thickness
         ax.quiverkey(q, 0.78, -0.17, key, f"velocity {key:g} m/s", labelpos="E", fontproperties={"size": 7})
     plt.colorbar(sc, ax=ax, label="contact force [N]")
     if lines:
-        xx = np.linspace(0, x[sel, 0].max() - origin[0], 50)
+        xx = np.linspace(0, x[sel, 0].max() - origin[0], 200)
+        lo, hi = x[sel, lat].min(), x[sel, lat].max()
         for key_, name in (("upper", "upper"), ("lower", "lower")):
             s, i = lines[key_]
-            ax.plot((origin[0] + xx) * 1000, (origin[lat] + i + s * xx) * 1000, "r-", lw=1.2,
+            yy = origin[lat] + i + s * xx
+            keep = (yy >= lo) & (yy <= hi)  # within the section's particles: not above the soil surface
+            ax.plot((origin[0] + xx[keep]) * 1000, yy[keep] * 1000, "r-", lw=1.2,
                     label=f"{name} dividing line (slope {np.degrees(np.arctan(s)):+.1f}°)")
         ax.legend(fontsize=6, loc="lower right")
     ax.set_xlabel("x [mm]")
