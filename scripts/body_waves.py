@@ -51,8 +51,8 @@ def default_distances(cfg):
 
 
 def measure(cfg, threads, duration, every, p_dist, s_dist, radius, log=print, frozen_rotation=False):
-    """Run the push (``frozen_rotation``: no particle turns) and return (t [s], P traces [m/s] (len(t), len(p_dist)), S traces (len(t), len(s_dist)),
-    P group sizes, S group sizes)."""
+    """Run the push (``frozen_rotation``: no particle turns) and return (t [s], P traces [m/s] of shape
+    (len(t), len(p_dist)), S traces of shape (len(t), len(s_dist)), P group sizes, S group sizes)."""
     run = Run(cfg, "cpu", progress=False, log=log, threads=threads)
     from dem_warp.solver import load_kernels
     load_kernels(run.device, lambda m: None)
