@@ -129,6 +129,15 @@ class RunCheckpoint:
         return cls(arrays, record, attrs["scene_json"], attrs.get("removed_particles", 0), attrs.get("prepared_file", ""))
 
 
+def read_attrs(path) -> dict:
+    """A state file's attributes without reading its arrays ({} for a file that is no readable netCDF)."""
+    try:
+        with xr.open_dataset(path, engine="netcdf4") as ds:
+            return dict(ds.attrs)
+    except (OSError, ValueError, RuntimeError):
+        return {}
+
+
 def restore_state(model: Model, arrays: dict) -> State:
     s = State(model)
     d = model.device

@@ -13,7 +13,9 @@ soil depth; every run of that depth starts from it.  Steps:
    broadphase.spatial_order), so that neighbours lie close in memory;
 4. relax for ``relax_time`` at the run's dt, then form bonds between all
    pairs within the contact radius, clear all motion (the "0-moment") and
-   save positions, contact history and bonds.
+   save positions, contact history and bonds.  A scene that differs from a
+   prepared one only in its bond parameters (``relax_key``) forms its bonds
+   on that one's relaxed bed instead (``relaxed_donor``).
 
 The board is in place while the soil settles (it is fixed relative to the
 floor in every run of a depth); the sensor is not -- it is inserted at run
@@ -459,6 +461,46 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         log(f"prepare: note: dt = {cfg.dt:.4g} s exceeds {worst:.4g} s, the bond stability bound for the most bonds a "
             f"packing of equal spheres can give one particle ({worst_bond_count(cfg.soil.bonds.contact_radius_factor)}); "
             "if the settled bed holds such a particle the bonding step refuses this dt (the settled bed is kept)")
+    donor = relaxed_donor(cfg)
+    if donor is not None:  # the same relaxed bed under other bond parameters: form this scene's bonds on it
+        arrays, dattrs = checkpoint.load(donor)
+        xk, rk = (np.asarray(arrays[k], np.float64) for k in ("x", "radius"))
+        settled, v_rms = bool(dattrs["settled"]), float(dattrs["settle_rms_speed"])
+        log(f"prepare: using the relaxed bed of {donor} ({len(xk)} particles; the same bed up to the bonds, "
+            "relaxation skipped): forming this scene's bonds on it")
+        model = build_model(cfg, xk, rk, device, velocity=np.zeros_like(xk), sensor=cfg.sensor_in_prepare)
+        solver = Solver(model, dt=cfg.dt, threads=threads)
+        state = checkpoint.restore_state(model, arrays)
+        contacts = checkpoint.restore_contacts(solver, arrays)
+    else:
+        model, solver, state, contacts, settled, v_rms = _relax_stage(cfg, device, progress, log, threads)
+    bonds = None
+    b = cfg.soil.bonds
+    params = scene_bond_params(cfg)
+    if params is not None:
+        solver.rebuild(state, contacts)
+        bonds = Bonds.form(model, state, contacts, params, contact_radius=b.contact_radius_factor * model.radius_np,
+                           materials=[model.material_table.id(cfg.soil.material)])
+    return _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log)
+
+
+def relaxed_donor(cfg: SceneConfig) -> Path | None:
+    """A 0-moment state in output.prepared_dir of the same relaxed bed as ``cfg`` (its ``relax_key``: the same
+    scene up to the bond parameters) but another preparation key, whose positions and contact history
+    prepare bonds again instead of relaxing; None if there is none."""
+    own, key = prepared_path(cfg), cfg.relax_key()
+    for path in sorted(own.parent.glob(own.name.replace(cfg.preparation_key(), "*"))):
+        if path == own or "-settled-" in path.name or "-settling-" in path.name:
+            continue
+        attrs = checkpoint.read_attrs(path)
+        if attrs.get("kind") == "0-moment state" and attrs.get("relax_key") == key:
+            return path
+    return None
+
+
+def _relax_stage(cfg: SceneConfig, device, progress, log, threads):
+    """The settled bed (saved stage, else settled now), renumbered, relaxed at the run's dt with its motion
+    cleared: (model, solver, state, contacts, settled, settle rms speed)."""
     stage = settled_path(cfg)
     if stage.exists():
         arrays, sattrs = checkpoint.load(stage)
@@ -477,13 +519,11 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     contacts = solver.contacts(state)
     settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax")
     state.clear_motion()
-    bonds = None
-    b = cfg.soil.bonds
-    params = scene_bond_params(cfg)
-    if params is not None:
-        solver.rebuild(state, contacts)
-        bonds = Bonds.form(model, state, contacts, params, contact_radius=b.contact_radius_factor * model.radius_np,
-                           materials=[model.material_table.id(cfg.soil.material)])
+    return model, solver, state, contacts, settled, v_rms
+
+
+def _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log) -> Path:
+    """Write the 0-moment state (then refuse a dt above the bonds' stability bound, the file kept)."""
     bound, z_max = solver.bond_time_step_bound(bonds) if bonds is not None and bonds.count else (math.inf, 0)
     xf = state.x.numpy().astype(np.float64)
     phi = packing_fraction(cfg, xf, model.radius_np)
@@ -500,7 +540,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
     checkpoint.save(path, state, contacts, bonds,
                     extra={"radius": model.radius_np, "material": model.material_np.astype(np.int32)},
                     attrs={"kind": "0-moment state", "scene": cfg.name, "preparation_key": cfg.preparation_key(),
-                           "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
+                           "relax_key": cfg.relax_key(), "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
                            "bond_count": nb, "packing_fraction": phi, "surface_height": top,
                            "bulk_density": rho_bulk, "coordination_number": z_c,
                            "device": str(device), "wall_seconds": time.perf_counter() - t_wall,

@@ -293,6 +293,20 @@ class SceneConfig:
         keep["dt"] = self.dt
         return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
 
+    def relax_key(self) -> str:
+        """Hash of everything the relaxed, not yet bonded bed depends on: the preparation key less every bond
+        parameter (the bonds form after the relaxation), so that another contact radius, bond stiffness or
+        strength re-forms bonds on a relaxed bed already prepared instead of relaxing again."""
+        d = self.to_dict()
+        keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity", "contact") if k in d}
+        keep["prepare"] = {k: v for k, v in keep["prepare"].items() if k != "save_interval"}
+        keep["soil"] = {k: v for k, v in keep["soil"].items() if k != "bonds"}
+        keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
+        if self.sensor_in_prepare:
+            keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}
+        keep["dt"] = self.dt
+        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
     @property
     def settle_dt(self) -> float:
         """Step of the unbonded settling [s] (prepare.settle_dt, else prepare.dt_factor x time.dt)."""

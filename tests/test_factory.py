@@ -380,3 +380,45 @@ def test_sigterm_in_a_layer_stops_the_fill_keeping_the_layers_done(tmp_path, mon
     checkpoint.write_netcdf_atomic(checkpoint.to_dataset(arrays, dict(attrs, settle_key=plain.settle_key())), part)
     with pytest.raises(OutputError, match=part.name):
         factory.prepare(plain, "cpu", progress=False, log=lambda m: None)
+
+
+def test_prepare_forms_other_bonds_on_the_relaxed_bed_it_has(tmp_path):
+    """The bonds form after the relaxation, so a scene that differs only in its bond parameters (here the
+    contact radius, 1.05 R -> 1.02 R) reuses a 0-moment state of the same relax key: prepare loads its
+    positions and contact history, skips the relaxation and forms its own bonds -- the same file, array for
+    array, as a preparation that relaxes again; its bonds are the pairs with |x_i - x_j| < 1.02 (R_i + R_j)."""
+    a = tiny(tmp_path)
+    b = tiny(tmp_path, ["soil.bonds.contact_radius_factor=1.02", "soil.bonds.normal_stiffness=5e8"])
+    assert a.relax_key() == b.relax_key() and a.preparation_key() != b.preparation_key()
+    assert tiny(tmp_path, ["prepare.relax_time=0.002"]).relax_key() != a.relax_key()
+    prepare(a, "cpu", progress=False, log=lambda m: None)
+    assert factory.relaxed_donor(b) == prepared_path(a) and factory.relaxed_donor(a) is None
+    msgs = []
+    reused = prepare(b, "cpu", progress=False, log=msgs.append)
+    assert any("using the relaxed bed of" in m for m in msgs) and not any("using the settled bed" in m for m in msgs)
+    (xa, _), (xb, attrs_b) = checkpoint.load(prepared_path(a)), checkpoint.load(reused)
+    assert attrs_b["relax_key"] == b.relax_key() and attrs_b["preparation_key"] == b.preparation_key()
+    x, r = xb["x"].astype(np.float64), xb["radius"].astype(np.float64)
+    np.testing.assert_array_equal(xa["x"], xb["x"])
+    pa = {tuple(p) for p in np.sort(xa["bond_pairs"], axis=1)}
+    pb = {tuple(p) for p in np.sort(xb["bond_pairs"], axis=1)}
+    d = np.linalg.norm(x[xa["bond_pairs"][:, 0]] - x[xa["bond_pairs"][:, 1]], axis=1)
+    s = r[xa["bond_pairs"][:, 0]] + r[xa["bond_pairs"][:, 1]]
+    # float32 positions: |d| carries ~1e-7 relative error, so pairs within 1e-6 of the radius are not judged
+    sure = np.abs(d / s - 1.02) > 1e-6
+    want = {tuple(p) for p, keep in zip(np.sort(xa["bond_pairs"], axis=1)[sure], (d / s < 1.02)[sure]) if keep}
+    assert pb <= pa and want <= pb and len(pb - want) <= int((~sure).sum()) and 0 < len(pb) < len(pa)
+    # the same file as a preparation that relaxes again (no donor left: move both away)
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for p in (prepared_path(a), reused):
+        p.rename(moved / p.name)
+    msgs = []
+    fresh = prepare(b, "cpu", progress=False, log=msgs.append)
+    assert any("using the settled bed" in m for m in msgs)
+    xf, _ = checkpoint.load(fresh)
+    xr_, _ = checkpoint.load(moved / reused.name)
+    assert set(xf) == set(xr_)
+    for k in xf:
+        if k != "rebuild_count":  # the reused bed's contacts are rebuilt once more (from the same positions)
+            np.testing.assert_array_equal(xf[k], xr_[k], err_msg=k)
