@@ -279,33 +279,31 @@ class SceneConfig:
         """The scene as canonical JSON (sorted keys): stored in run files and checkpoints, compared on resume."""
         return json.dumps(self.to_dict(), sort_keys=True, default=str)
 
-    def preparation_key(self) -> str:
-        """Hash of everything the 0-moment state depends on (not the vibration)."""
+    def _bed_dict(self, bonds: bool) -> dict:
+        """What the prepared bed depends on (``bonds``: with the bond parameters that shape the state)."""
         d = self.to_dict()
         keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity", "contact") if k in d}
         keep["prepare"] = {k: v for k, v in keep["prepare"].items() if k != "save_interval"}
-        if isinstance(keep["soil"].get("bonds"), dict):  # how bonds act in runs does not change the state
+        if not bonds:
+            keep["soil"] = {k: v for k, v in keep["soil"].items() if k != "bonds"}
+        elif isinstance(keep["soil"].get("bonds"), dict):  # how bonds act in runs does not change the state
             keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
                                                      if k != "contact_while_bonded"})
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
             keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}
         keep["dt"] = self.dt
-        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
+        return keep
+
+    def preparation_key(self) -> str:
+        """Hash of everything the 0-moment state depends on (not the vibration)."""
+        return hashlib.sha256(json.dumps(self._bed_dict(True), sort_keys=True, default=str).encode()).hexdigest()[:12]
 
     def relax_key(self) -> str:
         """Hash of everything the relaxed, not yet bonded bed depends on: the preparation key less every bond
         parameter (the bonds form after the relaxation), so that another contact radius, bond stiffness or
         strength re-forms bonds on a relaxed bed already prepared instead of relaxing again."""
-        d = self.to_dict()
-        keep = {k: d[k] for k in ("materials", "interactions", "bin", "soil", "prepare", "gravity", "contact") if k in d}
-        keep["prepare"] = {k: v for k, v in keep["prepare"].items() if k != "save_interval"}
-        keep["soil"] = {k: v for k, v in keep["soil"].items() if k != "bonds"}
-        keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
-        if self.sensor_in_prepare:
-            keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}
-        keep["dt"] = self.dt
-        return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:12]
+        return hashlib.sha256(json.dumps(self._bed_dict(False), sort_keys=True, default=str).encode()).hexdigest()[:12]
 
     @property
     def settle_dt(self) -> float:
