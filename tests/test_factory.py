@@ -422,3 +422,24 @@ def test_prepare_forms_other_bonds_on_the_relaxed_bed_it_has(tmp_path):
     for k in xf:
         if k != "rebuild_count":  # the reused bed's contacts are rebuilt once more (from the same positions)
             np.testing.assert_array_equal(xf[k], xr_[k], err_msg=k)
+
+
+def test_a_foreign_or_broken_file_is_no_relaxed_bed(tmp_path):
+    """relaxed_donor reads only attributes: a truncated file, a settled stage and a 0-moment state of another
+    relax key beside the scene's own file are passed over, never loaded or removed."""
+    cfg = tiny(tmp_path, ["soil.bonds.contact_radius_factor=1.02"])
+    d = prepared_path(cfg).parent
+    d.mkdir(parents=True, exist_ok=True)
+    stem = prepared_path(cfg).name.replace(cfg.preparation_key(), "")
+    (d / stem.replace(".nc", "aaaaaaaaaaaa.nc")).write_bytes(b"not netcdf")
+    checkpoint.write_netcdf_atomic(checkpoint.to_dataset({"x": np.zeros((1, 3))}, {
+        "kind": "0-moment state", "relax_key": "other"}), d / stem.replace(".nc", "bbbbbbbbbbbb.nc"))
+    checkpoint.write_netcdf_atomic(checkpoint.to_dataset({"x": np.zeros((1, 3))}, {
+        "kind": "settled bed", "relax_key": cfg.relax_key()}), d / stem.replace(".nc", "settled-cccccccccccc.nc"))
+    assert checkpoint.read_attrs(d / stem.replace(".nc", "aaaaaaaaaaaa.nc")) == {}
+    assert factory.relaxed_donor(cfg) is None
+    good = d / stem.replace(".nc", "dddddddddddd.nc")
+    checkpoint.write_netcdf_atomic(checkpoint.to_dataset({"x": np.zeros((1, 3))}, {
+        "kind": "0-moment state", "relax_key": cfg.relax_key()}), good)
+    assert factory.relaxed_donor(cfg) == good
+    assert len(list(d.iterdir())) == 4
