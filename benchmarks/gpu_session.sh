@@ -14,8 +14,8 @@
 # design: the study's single-factor design at full scale (13 runs, probes), packed by benchmarks/pack_runs.py
 # stab: the full-scale bed's stability against its bond bound (scripts/stability_scan.py)
 # sensor: the level-0 condition with a free sensor (sensor.motion = free) at 250, 100, 400 mm
-# variants: the level-0 condition, probes only, with bonds at 1.05 R and at 1.00 R (the second formed on the
-#           first's relaxed bed: factory.relaxed_donor)
+# variants: the level-0 condition, probes only, with bonds at 1.05 R, at 1.00 R (formed on the first's relaxed
+#           bed: factory.relaxed_donor) and with the contacts off while bonded (its own bonded relaxation)
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
@@ -112,11 +112,12 @@ case "${1:-all}" in
            $R --set sensor.distance=0.10 --out runs/sensor/free_L100mm.nc --resume
            $R --set sensor.distance=0.40 --out runs/sensor/free_L400mm.nc --resume" ) 2>&1 | filt | tee "$OUT/sensor.log" | tail -30
        python3 benchmarks/pack_runs.py runs/sensor/*.nc --out "$OUT" --tar sensor_slim.tar 2>&1 | tail -1 ;;
-  variants)  # the level-0 condition, probes only, at the study's 1.05 R and at 1.00 R (docs/stiffness.md); $VAR_T
+  variants)  # the level-0 condition, probes only: the study's bonds, 1.00 R, contacts off while bonded; $VAR_T
        R="python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --set output.snapshot_cycle=-1 --set sensor.enabled=false"
        ( time timeout "${VAR_T:-300}" bash -c "mkdir -p runs/variants
            $R --out runs/variants/level0_probes.nc --resume
-           $R --set soil.bonds.contact_radius_factor=1.0 --out runs/variants/level0_cr100.nc --resume" ) 2>&1 \
+           $R --set soil.bonds.contact_radius_factor=1.0 --out runs/variants/level0_cr100.nc --resume
+           $R --set soil.bonds.contact_while_bonded=false --out runs/variants/level0_contact_off.nc --resume" ) 2>&1 \
          | filt | tee "$OUT/variants.log" | tail -30
        python3 benchmarks/pack_runs.py runs/variants/*.nc --out "$OUT" --tar variants_slim.tar 2>&1 | tail -1 ;;
   stab)  # where the full-scale bonded bed becomes unstable, against its bond bound (docs/scene.md)

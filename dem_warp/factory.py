@@ -264,14 +264,14 @@ def _progress(total, desc, enabled, initial=0):
 
 
 def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle",
-           done=0, save=None, save_every=600.0, stop_after=None, stop=None):
+           done=0, save=None, save_every=600.0, stop_after=None, stop=None, bonds=None):
     """Step ``state`` for up to ``t_max`` [s] in blocks of ``check_every`` steps until the rms speed [m/s] falls
     below ``v_rms_stop``; returns (steps, rms speed).  ``done``: steps already taken (a resumed settle; the
     blocks stay where an uninterrupted one has them, so it ends bit-identically).  ``save(k)``: called after a
     block every ``save_every`` seconds of wall time and when stopped (the first Ctrl-C or a SIGTERM end the block),
     with the steps taken so far, before the interruption goes on up as KeyboardInterrupt; ``stop_after``: stop (KeyboardInterrupt) after that many steps
     (tests).  ``stop``: a StopRequest installed by the caller (the layered fill), checked at each block's end
-    instead of one of the settle's own."""
+    instead of one of the settle's own.  ``bonds``: step with them (the bonded relaxation; default: unbonded)."""
     steps = int(math.ceil(t_max / solver.dt))
     bar = _progress(steps, desc, progress, initial=done)
     v_rms = float("nan")
@@ -286,7 +286,7 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
     try:
         while k < steps:
             n = min(check_every, steps - k)
-            solver.advance(state, contacts, None, n)  # one captured graph per block where graphs are on
+            solver.advance(state, contacts, bonds, n)  # one captured graph per block where graphs are on
             k += n
             v = state.v.numpy()
             v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
@@ -481,7 +481,18 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         solver.rebuild(state, contacts)
         bonds = Bonds.form(model, state, contacts, params, contact_radius=b.contact_radius_factor * model.radius_np,
                            materials=[model.material_table.id(cfg.soil.material)])
-    return _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log)
+    bonded_relax = bonds is not None and bonds.count > 0 and not b.contact_while_bonded
+    if bonded_relax and cfg.dt <= solver.bond_time_step_bound(bonds)[0]:
+        # the contacts of bonded pairs will be off in the runs: hand the static load they carry to the bonds
+        # now, or the bed moves by itself from the run's first step (docs/physics.md, 'Parallel bond')
+        solver.contact_while_bonded = False
+        log(f"prepare: relaxing {cfg.prepare.relax_time * 1000:g} ms with the bonds, the contacts of bonded pairs "
+            "off (soil.bonds.contact_while_bonded = false)")
+        settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax bonded",
+               bonds=bonds)
+        state.clear_motion()
+    return _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log,
+                          relaxed_unbonded=not bonded_relax)
 
 
 def relaxed_donor(cfg: SceneConfig) -> Path | None:
@@ -522,8 +533,11 @@ def _relax_stage(cfg: SceneConfig, device, progress, log, threads):
     return model, solver, state, contacts, settled, v_rms
 
 
-def _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log) -> Path:
-    """Write the 0-moment state (then refuse a dt above the bonds' stability bound, the file kept)."""
+def _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log,
+                   relaxed_unbonded=True) -> Path:
+    """Write the 0-moment state (then refuse a dt above the bonds' stability bound, the file kept); its
+    ``relax_key`` only where its positions are the unbonded relaxation's (``relaxed_unbonded``), so that only
+    such a file lends its bed to another bond setting."""
     bound, z_max = solver.bond_time_step_bound(bonds) if bonds is not None and bonds.count else (math.inf, 0)
     xf = state.x.numpy().astype(np.float64)
     phi = packing_fraction(cfg, xf, model.radius_np)
@@ -540,7 +554,7 @@ def _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, sett
     checkpoint.save(path, state, contacts, bonds,
                     extra={"radius": model.radius_np, "material": model.material_np.astype(np.int32)},
                     attrs={"kind": "0-moment state", "scene": cfg.name, "preparation_key": cfg.preparation_key(),
-                           "relax_key": cfg.relax_key(), "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
+                           "relax_key": cfg.relax_key() if relaxed_unbonded else "", "soil_depth": cfg.soil.depth, "fill_height": cfg.fill_height, "particle_count": model.particle_count,
                            "bond_count": nb, "packing_fraction": phi, "surface_height": top,
                            "bulk_density": rho_bulk, "coordination_number": z_c,
                            "device": str(device), "wall_seconds": time.perf_counter() - t_wall,

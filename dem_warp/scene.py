@@ -286,9 +286,10 @@ class SceneConfig:
         keep["prepare"] = {k: v for k, v in keep["prepare"].items() if k != "save_interval"}
         if not bonds:
             keep["soil"] = {k: v for k, v in keep["soil"].items() if k != "bonds"}
-        elif isinstance(keep["soil"].get("bonds"), dict):  # how bonds act in runs does not change the state
+        elif isinstance(keep["soil"].get("bonds"), dict):  # the contacts alongside bonds (the default) do not
+            # change the state; with them off while bonded, prepare relaxes the bonded bed once more
             keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
-                                                     if k != "contact_while_bonded"})
+                                                     if k != "contact_while_bonded" or not v})
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
             keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}

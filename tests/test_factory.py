@@ -443,3 +443,35 @@ def test_a_foreign_or_broken_file_is_no_relaxed_bed(tmp_path):
         "kind": "0-moment state", "relax_key": cfg.relax_key()}), good)
     assert factory.relaxed_donor(cfg) == good
     assert len(list(d.iterdir())) == 4
+
+
+def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path):
+    """With soil.bonds.contact_while_bonded = false the runs switch the contact of every bonded pair off, so
+    the static load those contacts carried would fall on the bonds at t = 0 and the bed would move by
+    itself.  prepare therefore relaxes such a bed once more with its bonds (contacts of bonded pairs off):
+    run that way, with the board still, it stays at rest, where the bed prepared with the contacts on
+    (the default's 0-moment state) moves.  That file keeps no relax key: its positions are not the
+    unbonded relaxation's, so it lends its bed to no other bond setting."""
+    still = ["board.amplitude=0", "sensor.enabled=false"]
+    a, b = tiny(tmp_path, still), tiny(tmp_path, still + ["soil.bonds.contact_while_bonded=false"])
+    assert a.preparation_key() != b.preparation_key() and a.relax_key() == b.relax_key()
+    prepare(a, "cpu", progress=False, log=lambda m: None)
+    msgs = []
+    prepare(b, "cpu", progress=False, log=msgs.append)
+    assert any("relaxing" in m and "with the bonds" in m for m in msgs)
+    assert checkpoint.read_attrs(prepared_path(b))["relax_key"] == ""
+    assert factory.relaxed_donor(tiny(tmp_path, still + ["soil.bonds.contact_radius_factor=1.02"])) == prepared_path(a)
+
+    def rms_speeds(cfg):  # rms particle speed [m/s] after 50, 200 and 500 steps with the contacts of bonded pairs off
+        run = Run(cfg, "cpu", progress=False, log=lambda m: None)
+        run._setup(run._initial_arrays())
+        run.solver.contact_while_bonded = False
+        out = []
+        for n in (50, 150, 300):
+            run.solver.advance(run.state, run.contacts, run.bonds, n)
+            v = run.state.v.numpy().astype(np.float64)
+            out.append(float(np.sqrt((v ** 2).sum(1).mean())))
+        return np.array(out)
+
+    moved, kept = rms_speeds(a), rms_speeds(b)
+    assert np.all(kept < 0.2 * moved), (kept, moved)
