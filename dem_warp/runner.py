@@ -136,6 +136,11 @@ class Run:
             arrays, self.removed = insertion.cut_cavity(cfg, arrays)
             self.log(f"run: inserted the sensor at L_V = {cfg.sensor.distance * 1000:g} mm, removing {self.removed} "
                      f"particles; relaxing {self.cfg.time.sensor_relax_time * 1000:g} ms unbonded, then bonding")
+            if cfg.soil.bonds is not None and not cfg.soil.bonds.contact_while_bonded:
+                self.log("run: warning: soil.bonds.contact_while_bonded = false with the sensor inserted at run time: the "
+                         "bonds formed after its relaxation start unloaded while the contacts of bonded pairs go off, "
+                         "so the bed moves by itself at first; set sensor.insertion = 'prepare' (prepare then relaxes "
+                         "the bonded bed with the sensor in it: docs/physics.md, 'Parallel bond')")
         else:
             self.removed = 0
         for k in ("v", "omega", "v_comp"):

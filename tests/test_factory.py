@@ -475,3 +475,9 @@ def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path)
 
     moved, kept = rms_speeds(a), rms_speeds(b)
     assert np.all(kept < 0.2 * moved), (kept, moved)
+    # a sensor inserted at run time re-forms the bonds unloaded after its own relaxation: the run says so
+    with_sensor = tiny(tmp_path, ["board.amplitude=0", "soil.bonds.contact_while_bonded=false"])
+    assert with_sensor.sensor.enabled and not with_sensor.sensor_in_prepare
+    msgs = []
+    Run(with_sensor, "cpu", progress=False, log=msgs.append)._initial_arrays()
+    assert any("warning" in m and "sensor.insertion = 'prepare'" in m for m in msgs)
