@@ -15,7 +15,10 @@ soil depth; every run of that depth starts from it.  Steps:
    pairs within the contact radius, clear all motion (the "0-moment") and
    save positions, contact history and bonds.  A scene that differs from a
    prepared one only in its bond parameters (``relax_key``) forms its bonds
-   on that one's relaxed bed instead (``relaxed_donor``).
+   on that one's relaxed bed instead (``relaxed_donor``).  With the contacts
+   of bonded pairs off in the runs (``soil.bonds.contact_while_bonded =
+   false``) the bonded bed is relaxed once more, so that its bonds carry the
+   static load.
 
 The board is in place while the soil settles (it is fixed relative to the
 floor in every run of a depth); the sensor is not -- it is inserted at run
