@@ -330,19 +330,20 @@ def test_analyze_rebuilds_the_published_peak_table_from_the_kept_runs(tmp_path):
     pd.testing.assert_frame_equal(new, old)
 
 
-def test_the_cpu_level0_run_kept_with_the_code_gives_its_published_peaks(tmp_path):
-    """`dem-warp analyze data/cpu_level0` (the post-fix level-0 run at full scale, CPU, kept without its
-    snapshots): the peak table docs/results/cpu_level0/peak_pressure.csv that docs/results.md quotes
-    (the run's run name differs: the kept file's; the values do not)."""
+@pytest.mark.parametrize("kept", ["cpu_level0", "cpu_level0_bed1217"])
+def test_the_cpu_level0_run_kept_with_the_code_gives_its_published_peaks(tmp_path, kept):
+    """`dem-warp analyze data/KEPT` (a level-0 run at full scale on the CPU, kept without its snapshots: the
+    post-fix bed, and today's bed run to completion): the peak table docs/results/KEPT/peak_pressure.csv
+    that docs/results.md quotes (the run name may differ: the kept file's; the values do not)."""
     import subprocess
     import sys
 
     import pandas as pd
     from scenes import ROOT
-    r = subprocess.run([sys.executable, "-m", "dem_warp.cli", "analyze", str(ROOT / "data" / "cpu_level0"), "--out",
+    r = subprocess.run([sys.executable, "-m", "dem_warp.cli", "analyze", str(ROOT / "data" / kept), "--out",
                         str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     new = pd.read_csv(tmp_path / "peak_pressure.csv").sort_values("distance").reset_index(drop=True)
-    old = pd.read_csv(ROOT / "docs" / "results" / "cpu_level0" / "peak_pressure.csv").sort_values("distance")
+    old = pd.read_csv(ROOT / "docs" / "results" / kept / "peak_pressure.csv").sort_values("distance")
     old = old.reset_index(drop=True)
     pd.testing.assert_frame_equal(new.drop(columns="run"), old.drop(columns="run"))
