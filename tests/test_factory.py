@@ -481,3 +481,51 @@ def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path)
     msgs = []
     Run(with_sensor, "cpu", progress=False, log=msgs.append)._initial_arrays()
     assert any("warning" in m and "sensor.insertion = 'prepare'" in m for m in msgs)
+
+
+@pytest.mark.parametrize("device", ["cpu"] + (["cuda:0"] if __import__("warp").is_cuda_available() else []))
+def test_kinetic_damping_brings_an_undamped_bonded_pair_to_rest(device):
+    """settle(quench=True), the bonded relaxation of a bed whose contacts are off while bonded: a bonded
+    pair with a 2 % gap (no contact) and no damping, set oscillating axially with amplitude A0 = 2 v0 / omega
+    (omega^2 = 2 S_n A / m, the reduced mass m / 2), rings on undamped without it.  With it, every velocity
+    is zeroed at the first block end where the kinetic energy fell; the energy peak lies between the
+    midpoints of the last two blocks, so at the zeroing the stretch is A sin(omega s) with
+    tau / 2 < s <= 3 tau / 2 (tau: one block) and each zeroing leaves at most sin(3 omega tau / 2) of the
+    amplitude.  A cycle of a zeroing takes at most (pi / 2 + 3 omega tau / 2) / (omega tau) + 1 blocks."""
+    import math
+
+    import dem_warp as dw
+    from helpers import builder
+    R, rho, rb, sn = 0.004, 2600.0, 0.0048, 7.85e8
+    m = rho * 4 / 3 * math.pi * R ** 3
+    k = sn * math.pi * rb ** 2  # the bond's axial stiffness S_n A [N/m]
+    omega = math.sqrt(2 * k / m)
+    dt, block, blocks = 0.02 / omega, 20, 100
+    v0 = 5e-5 * omega / 2  # A0 = 2 v0 / omega = 0.05 mm
+    A0 = 2 * v0 / omega
+    L = 2 * R * 1.02
+
+    def ring(quench):
+        b = builder({"s": (rho, 9.6e6, 0.27)}, {("s", "s"): (0.25, 0.42, 0.14)})
+        b.add_particles([[0, 0, 0], [L, 0, 0]], R, "s", velocity=[[-v0, 0, 0], [v0, 0, 0]])
+        model = b.finalize(device)
+        state = model.state()
+        solver = dw.Solver(model, dt=dt, skin=0.4 * R)
+        c = solver.contacts(state)
+        bonds = dw.Bonds.form(model, state, c, dw.bond_params(sn, 7.42e8, 5.65e7, 5.39e7, rb),
+                              contact_radius=1.03 * R)
+        assert bonds.count == 1
+        factory.settle(model, solver, state, c, blocks * block * dt, 0.0, progress=False, bonds=bonds,
+                       check_every=block, quench=quench)
+        v = state.v.numpy().astype(np.float64)
+        fn = float(np.linalg.norm(bonds.data.fn.numpy().astype(np.float64)))
+        # the amplitude left [m], from the energy F^2 / (2 k) + (m / 2) v_rel^2 / 2: the bond's force, not the
+        # stretch, since an incremental bond's rest length shifts by O(omega dt) A0 as it is stepped
+        return math.hypot(fn / k, (v[1, 0] - v[0, 0]) / omega)
+
+    undamped, damped = ring(False), ring(True)
+    wt = omega * block * dt
+    assert abs(undamped - A0) < 2 * omega * dt * A0  # rings on: amplitude kept to the step's O(omega dt)
+    cycles = int(blocks / ((math.pi / 2 + 1.5 * wt) / wt + 1))
+    floor = 1e-5 * A0  # float32 forces: a few ulps of k A0
+    assert damped <= A0 * math.sin(1.5 * wt) ** cycles + floor, (damped, A0, cycles)
