@@ -62,6 +62,10 @@ def settling_path(cfg: SceneConfig) -> Path:
     return settled_path(cfg).with_name(settled_path(cfg).name.replace("-settled-", "-settling-"))
 
 
+BONDED_RELAX_DAMPING = 0.7
+"""Cundall's local damping coefficient [-] of the bonded relaxation of a bed whose contacts are off while
+bonded (Solver.damping; 0.7, PFC's default and Potyondy & Cundall's (2004) for bonded assemblies)."""
+
 _STOP_SETTLE_AFTER = None
 """Stop the settle (KeyboardInterrupt, after saving) once this many steps are taken (tests)."""
 
@@ -267,25 +271,20 @@ def _progress(total, desc, enabled, initial=0):
 
 
 def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200, progress=True, desc="settle",
-           done=0, save=None, save_every=600.0, stop_after=None, stop=None, bonds=None, quench=False):
+           done=0, save=None, save_every=600.0, stop_after=None, stop=None, bonds=None):
     """Step ``state`` for up to ``t_max`` [s] in blocks of ``check_every`` steps until the rms speed [m/s] falls
     below ``v_rms_stop``; returns (steps, rms speed).  ``done``: steps already taken (a resumed settle; the
     blocks stay where an uninterrupted one has them, so it ends bit-identically).  ``save(k)``: called after a
     block every ``save_every`` seconds of wall time and when stopped (the first Ctrl-C or a SIGTERM end the block),
     with the steps taken so far, before the interruption goes on up as KeyboardInterrupt; ``stop_after``: stop (KeyboardInterrupt) after that many steps
     (tests).  ``stop``: a StopRequest installed by the caller (the layered fill), checked at each block's end
-    instead of one of the settle's own.  ``bonds``: step with them (the bonded relaxation; default: unbonded).
-    ``quench``: kinetic damping (Cundall's dynamic relaxation): after every block the translational kinetic
-    energy sum(m v^2) / 2 [J] is read, and when it has fallen since the last block -- a peak of the bed's
-    oscillation passed -- every velocity and spin is zeroed; for a bed with little damping of its own (bonds
-    carry none), which would otherwise ring undamped about its equilibrium."""
+    instead of one of the settle's own.  ``bonds``: step with them (the bonded relaxation; default: unbonded)."""
     steps = int(math.ceil(t_max / solver.dt))
     bar = _progress(steps, desc, progress, initial=done)
     v_rms = float("nan")
     k = int(done)
     t_saved = time.perf_counter()
     own = stop is None
-    last_energy, quenches = 0.0, 0
     if own:
         stop = StopRequest(f"{desc}: stopping after this block of {check_every} steps to save the bed (Ctrl-C again: "
                            "stop now, from the last save)", lambda m: print(m, file=sys.stderr, flush=True))
@@ -297,17 +296,10 @@ def settle(model, solver, state, contacts, t_max, v_rms_stop, *, check_every=200
             solver.advance(state, contacts, bonds, n)  # one captured graph per block where graphs are on
             k += n
             v = state.v.numpy()
-            v2 = (v.astype(np.float64) ** 2).sum(1)
-            v_rms = float(np.sqrt(v2.mean()))
-            if quench:
-                energy = 0.5 * float((model.mass_np * v2).sum())
-                if energy < last_energy:
-                    state.clear_motion()
-                    quenches, energy = quenches + 1, 0.0
-                last_energy = energy
+            v_rms = float(np.sqrt((v.astype(np.float64) ** 2).sum(1).mean()))
             if bar is not None:
                 bar.update(n)
-                bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}", **({"quenched": quenches} if quench else {}))
+                bar.set_postfix(t=f"{state.t:.3f}s", v_rms=f"{v_rms:.2e}")
             if v_rms < v_rms_stop and state.t > 10 * solver.dt * check_every:
                 break
             if stop.requested or (stop_after is not None and k >= stop_after):
@@ -503,10 +495,13 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         solver.contact_while_bonded = False
         log(f"prepare: relaxing {cfg.prepare.relax_time * 1000:g} ms with the bonds, the contacts of bonded pairs "
             "off (soil.bonds.contact_while_bonded = false)")
-        # kinetic damping: the bonds carry no damping, and with the contacts of bonded pairs off little else
-        # dissipates, so the bed would ring about its equilibrium for the whole relaxation (and its runs)
+        # under Cundall's local damping: the bonds carry no damping, and with the contacts of bonded pairs off
+        # little else dissipates, so the bed would ring about its equilibrium for the whole relaxation (and
+        # into its runs); the runs themselves step undamped
+        solver.damping = BONDED_RELAX_DAMPING
         settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax bonded",
-               bonds=bonds, check_every=20, quench=True)
+               bonds=bonds)
+        solver.damping = 0.0
         state.clear_motion()
     return _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log,
                           relaxed_unbonded=not bonded_relax)

@@ -291,7 +291,8 @@ class SceneConfig:
             keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
                                                      if k != "contact_while_bonded" or not v})
             if not keep["soil"]["bonds"].get("contact_while_bonded", True):  # that relaxation's method (since
-                keep["bonded_relax"] = "kinetic damping"  # 2026-12-17: a bed relaxed without it is not this one)
+                from .factory import BONDED_RELAX_DAMPING  # 2026-12-17: a bed relaxed undamped is not this one)
+                keep["bonded_relax"] = f"local damping {BONDED_RELAX_DAMPING:g}"
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
             keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}

@@ -474,7 +474,8 @@ def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path)
         return np.array(out)
 
     moved, kept = rms_speeds(a), rms_speeds(b)
-    assert np.all(kept < 0.2 * moved), (kept, moved)
+    # relaxed under local damping 1-3 % of the other's speeds (relaxed undamped, as before 2026-12-17: 3-20 %)
+    assert np.all(kept < 0.05 * moved), (kept, moved)
     # a sensor inserted at run time re-forms the bonds unloaded after its own relaxation: the run says so
     with_sensor = tiny(tmp_path, ["board.amplitude=0", "soil.bonds.contact_while_bonded=false"])
     assert with_sensor.sensor.enabled and not with_sensor.sensor_in_prepare
@@ -483,49 +484,44 @@ def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path)
     assert any("warning" in m and "sensor.insertion = 'prepare'" in m for m in msgs)
 
 
+
 @pytest.mark.parametrize("device", ["cpu"] + (["cuda:0"] if __import__("warp").is_cuda_available() else []))
-def test_kinetic_damping_brings_an_undamped_bonded_pair_to_rest(device):
-    """settle(quench=True), the bonded relaxation of a bed whose contacts are off while bonded: a bonded
-    pair with a 2 % gap (no contact) and no damping, set oscillating axially with amplitude A0 = 2 v0 / omega
-    (omega^2 = 2 S_n A / m, the reduced mass m / 2), rings on undamped without it.  With it, every velocity
-    is zeroed at the first block end where the kinetic energy fell; the energy peak lies between the
-    midpoints of the last two blocks, so at the zeroing the stretch is A sin(omega s) with
-    tau / 2 < s <= 3 tau / 2 (tau: one block) and each zeroing leaves at most sin(3 omega tau / 2) of the
-    amplitude.  A cycle of a zeroing takes at most (pi / 2 + 3 omega tau / 2) / (omega tau) + 1 blocks."""
+def test_local_damping_of_the_bonded_relaxation_follows_its_closed_form(device):
+    """The bonded relaxation of a bed whose contacts are off while bonded steps under Cundall's local damping
+    (factory.BONDED_RELAX_DAMPING = alpha): each force component less alpha |F| sign(v).  A bonded pair with a
+    2 % gap (no contact), its halves set apart at relative speed u0 along the bond, obeys
+    s'' = -omega^2 (s + alpha |s| sign(s')), omega^2 = 2 S_n A / m: outward the spring is (1 + alpha) k, inward
+    (1 - alpha) k, so energy balance gives the first excursion X1 = u0 / (omega sqrt(1 + alpha)) and each
+    next extreme (the other side) sqrt((1 - alpha) / (1 + alpha)) of the one before.  Tolerance: the
+    step's O(omega dt) and the sampling of an extreme, O((omega dt)^2)."""
     import math
 
     import dem_warp as dw
     from helpers import builder
+    alpha = factory.BONDED_RELAX_DAMPING
     R, rho, rb, sn = 0.004, 2600.0, 0.0048, 7.85e8
     m = rho * 4 / 3 * math.pi * R ** 3
     k = sn * math.pi * rb ** 2  # the bond's axial stiffness S_n A [N/m]
     omega = math.sqrt(2 * k / m)
-    dt, block, blocks = 0.02 / omega, 20, 100
-    v0 = 5e-5 * omega / 2  # A0 = 2 v0 / omega = 0.05 mm
-    A0 = 2 * v0 / omega
-    L = 2 * R * 1.02
-
-    def ring(quench):
-        b = builder({"s": (rho, 9.6e6, 0.27)}, {("s", "s"): (0.25, 0.42, 0.14)})
-        b.add_particles([[0, 0, 0], [L, 0, 0]], R, "s", velocity=[[-v0, 0, 0], [v0, 0, 0]])
-        model = b.finalize(device)
-        state = model.state()
-        solver = dw.Solver(model, dt=dt, skin=0.4 * R)
-        c = solver.contacts(state)
-        bonds = dw.Bonds.form(model, state, c, dw.bond_params(sn, 7.42e8, 5.65e7, 5.39e7, rb),
-                              contact_radius=1.03 * R)
-        assert bonds.count == 1
-        factory.settle(model, solver, state, c, blocks * block * dt, 0.0, progress=False, bonds=bonds,
-                       check_every=block, quench=quench)
-        v = state.v.numpy().astype(np.float64)
-        fn = float(np.linalg.norm(bonds.data.fn.numpy().astype(np.float64)))
-        # the amplitude left [m], from the energy F^2 / (2 k) + (m / 2) v_rel^2 / 2: the bond's force, not the
-        # stretch, since an incremental bond's rest length shifts by O(omega dt) A0 as it is stepped
-        return math.hypot(fn / k, (v[1, 0] - v[0, 0]) / omega)
-
-    undamped, damped = ring(False), ring(True)
-    wt = omega * block * dt
-    assert abs(undamped - A0) < 2 * omega * dt * A0  # rings on: amplitude kept to the step's O(omega dt)
-    cycles = int(blocks / ((math.pi / 2 + 1.5 * wt) / wt + 1))
-    floor = 1e-5 * A0  # float32 forces: a few ulps of k A0
-    assert damped <= A0 * math.sin(1.5 * wt) ** cycles + floor, (damped, A0, cycles)
+    dt, u0, L = 0.01 / omega, 1e-3, 2 * R * 1.02
+    b = builder({"s": (rho, 9.6e6, 0.27)}, {("s", "s"): (0.25, 0.42, 0.14)})
+    b.add_particles([[0, 0, 0], [L, 0, 0]], R, "s", velocity=[[-u0 / 2, 0, 0], [u0 / 2, 0, 0]])
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=dt, skin=0.4 * R, damping=alpha)
+    c = solver.contacts(state)
+    bonds = dw.Bonds.form(model, state, c, dw.bond_params(sn, 7.42e8, 5.65e7, 5.39e7, rb), contact_radius=1.03 * R)
+    assert bonds.count == 1
+    s = []  # the stretch from the bond's own force, F_n / k [m] (an incremental bond has no fixed rest length)
+    for _ in range(int(2.5 * 2 * math.pi / (omega * dt))):  # 2.5 periods: five extremes
+        solver.step(state, c, bonds)
+        s.append(float(bonds.data.fn.numpy()[0]) / k)
+    s = np.abs(np.asarray(s))
+    peaks = [s[i] for i in range(1, len(s) - 1) if s[i] >= s[i - 1] and s[i] > s[i + 1]]
+    assert len(peaks) >= 4, peaks
+    tol = 2 * omega * dt
+    x1 = u0 / (omega * math.sqrt(1 + alpha))
+    assert abs(peaks[0] / x1 - 1) < tol, (peaks[0], x1)
+    r = math.sqrt((1 - alpha) / (1 + alpha))
+    for a, b_ in zip(peaks[:3], peaks[1:4]):
+        assert abs(b_ / a / r - 1) < tol, (peaks, r)
