@@ -38,7 +38,7 @@ import warp as wp
 from . import checkpoint
 from .broadphase import spatial_order
 from .model import ModelBuilder
-from .scene import SceneConfig
+from .scene import BONDED_RELAX_DAMPING, SceneConfig
 from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x, scene_bond_params
 from .solver import Bonds, Solver
 from .stopping import StopRequest
@@ -61,10 +61,6 @@ def settling_path(cfg: SceneConfig) -> Path:
     settled bed; removed once the settled bed is saved."""
     return settled_path(cfg).with_name(settled_path(cfg).name.replace("-settled-", "-settling-"))
 
-
-BONDED_RELAX_DAMPING = 0.7
-"""Cundall's local damping coefficient [-] of the bonded relaxation of a bed whose contacts are off while
-bonded (Solver.damping; 0.7, PFC's default and Potyondy & Cundall's (2004) for bonded assemblies)."""
 
 _STOP_SETTLE_AFTER = None
 """Stop the settle (KeyboardInterrupt, after saving) once this many steps are taken (tests)."""
@@ -498,10 +494,10 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         # under Cundall's local damping: the bonds carry no damping, and with the contacts of bonded pairs off
         # little else dissipates, so the bed would ring about its equilibrium for the whole relaxation (and
         # into its runs); the runs themselves step undamped
-        solver.damping = BONDED_RELAX_DAMPING
+        undamped, solver.damping = solver.damping, BONDED_RELAX_DAMPING
         settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax bonded",
                bonds=bonds)
-        solver.damping = 0.0
+        solver.damping = undamped
         state.clear_motion()
     return _save_prepared(cfg, device, out, model, solver, state, contacts, bonds, settled, v_rms, t_wall, log,
                           relaxed_unbonded=not bonded_relax)

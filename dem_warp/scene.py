@@ -201,6 +201,12 @@ class DesignConfig:
     distances: tuple = q("m", tuple(0.05 * k for k in range(13)))
 
 
+BONDED_RELAX_DAMPING = 0.7
+"""Cundall's local damping coefficient [-] under which prepare relaxes the bonded bed of a scene whose contacts
+are off while bonded (Solver.damping; 0.7, PFC's default and Potyondy & Cundall's (2004) for bonded
+assemblies); part of that scene's preparation key."""
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     name: str
@@ -291,8 +297,7 @@ class SceneConfig:
             keep["soil"] = dict(keep["soil"], bonds={k: v for k, v in keep["soil"]["bonds"].items()
                                                      if k != "contact_while_bonded" or not v})
             if not keep["soil"]["bonds"].get("contact_while_bonded", True):  # that relaxation's method (since
-                from .factory import BONDED_RELAX_DAMPING  # 2026-12-17: a bed relaxed undamped is not this one)
-                keep["bonded_relax"] = f"local damping {BONDED_RELAX_DAMPING:g}"
+                keep["bonded_relax"] = f"local damping {BONDED_RELAX_DAMPING:g}"  # 2026-12-17; undamped before)
         keep["board"] = {k: d["board"][k] for k in ("size", "material", "center_height", "position", "stl")}
         if self.sensor_in_prepare:
             keep["sensor"] = {k: d["sensor"][k] for k in ("distance", "diameter", "thickness", "material")}

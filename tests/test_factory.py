@@ -474,7 +474,7 @@ def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path)
         return np.array(out)
 
     moved, kept = rms_speeds(a), rms_speeds(b)
-    # relaxed under local damping 1-3 % of the other's speeds (relaxed undamped, as before 2026-12-17: 3-20 %)
+    # relaxed under local damping 0.7-3 % of the other's speeds (relaxed undamped, as before 2026-12-17: 3-20 %)
     assert np.all(kept < 0.05 * moved), (kept, moved)
     # a sensor inserted at run time re-forms the bonds unloaded after its own relaxation: the run says so
     with_sensor = tiny(tmp_path, ["board.amplitude=0", "soil.bonds.contact_while_bonded=false"])
@@ -484,11 +484,10 @@ def test_a_bed_for_contacts_off_while_bonded_is_relaxed_with_its_bonds(tmp_path)
     assert any("warning" in m and "sensor.insertion = 'prepare'" in m for m in msgs)
 
 
-
 @pytest.mark.parametrize("device", ["cpu"] + (["cuda:0"] if __import__("warp").is_cuda_available() else []))
 def test_local_damping_of_the_bonded_relaxation_follows_its_closed_form(device):
     """The bonded relaxation of a bed whose contacts are off while bonded steps under Cundall's local damping
-    (factory.BONDED_RELAX_DAMPING = alpha): each force component less alpha |F| sign(v).  A bonded pair with a
+    (scene.BONDED_RELAX_DAMPING = alpha): each force component less alpha |F| sign(v).  A bonded pair with a
     2 % gap (no contact), its halves set apart at relative speed u0 along the bond, obeys
     s'' = -omega^2 (s + alpha |s| sign(s')), omega^2 = 2 S_n A / m: outward the spring is (1 + alpha) k, inward
     (1 - alpha) k, so energy balance gives the first excursion X1 = u0 / (omega sqrt(1 + alpha)) and each
@@ -498,7 +497,7 @@ def test_local_damping_of_the_bonded_relaxation_follows_its_closed_form(device):
 
     import dem_warp as dw
     from helpers import builder
-    alpha = factory.BONDED_RELAX_DAMPING
+    from dem_warp.scene import BONDED_RELAX_DAMPING as alpha
     R, rho, rb, sn = 0.004, 2600.0, 0.0048, 7.85e8
     m = rho * 4 / 3 * math.pi * R ** 3
     k = sn * math.pi * rb ** 2  # the bond's axial stiffness S_n A [N/m]
