@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from dem_warp.analysis import (amplitude_spectrum, diffusion_angle, dominant_frequency, effective_transmission_distance,
+from dem_warp.analysis import (amplitude_spectrum, cycle_maxima, diffusion_angle, dominant_frequency, effective_transmission_distance,
                                fit_attenuation, open_runs, peak_pressure, pressure_gradient, spectral_peaks)
 from dem_warp.analysis.synthetic import synthetic_run
 
@@ -30,6 +30,28 @@ def test_peak_uses_the_last_five_cycles():
     p[:200] *= 3.0
     assert float(peak_pressure(p, 10.0)[0]) == pytest.approx(40e3 * math.exp(-0.8))
     assert float(peak_pressure(p, 10.0, start_cycle=0)[0]) > 1.5 * 40e3 * math.exp(-0.8)
+
+
+def test_cycle_maxima_gives_each_cycles_own_peak_of_a_record_stopped_mid_cycle():
+    # p(t, d) = a_k peak(d) sin(2 pi f t) in cycle k: the table's row k is a_k peak(d), sampled within
+    # 1 - cos(pi f / fs) of the crest (11 Hz at 1 kHz); a record stopped in cycle 3 holds two whole cycles
+    f, fs = 11.0, 1000.0
+    ds = synthetic_run(frequency=f, duration=0.25, sample_rate=fs)  # 2.75 cycles
+    t = ds.time.values
+    a = np.array([3.0, 1.0, 2.0])[np.floor((t - 0.5 / fs) * f + 1e-9).astype(int)]
+    p = ds.pressure * xr.DataArray(a, dims="time", coords={"time": t})
+    cm = cycle_maxima(p, f)
+    assert list(cm.cycle.values) == [1, 2] and cm.dims == ("cycle", "distance") and cm.attrs["units"] == "Pa"
+    want = 40e3 * np.exp(-8.0 * ds.distance.values)
+    tol = 1 - math.cos(math.pi * f / fs)
+    np.testing.assert_allclose(cm.sel(cycle=1).values, 3.0 * want, rtol=tol)
+    np.testing.assert_allclose(cm.sel(cycle=2).values, 1.0 * want, rtol=tol)
+    # the study's peak is the mean of these rows: peak_pressure over cycles 2..6 of a full record
+    full = synthetic_run(frequency=f, duration=1.0, sample_rate=fs, noise=500.0, seed=3)
+    np.testing.assert_allclose(cycle_maxima(full.pressure).isel(cycle=slice(1, 6)).mean("cycle").values,
+                               peak_pressure(full.pressure, start_cycle=1).values, rtol=1e-12)
+    with pytest.raises(ValueError, match="no whole cycle"):
+        cycle_maxima(ds.pressure.isel(time=slice(0, 50)), f)
 
 
 def test_peak_bad_input_is_an_error():

@@ -12,6 +12,7 @@ from .core import (  # noqa: F401
     AttenuationFit,
     TransmissionDistance,
     amplitude_spectrum,
+    cycle_maxima,
     dominant_frequency,
     effective_transmission_distance,
     fit_attenuation,

@@ -139,6 +139,37 @@ def peak_pressure(pressure, frequency=None, cycles=5, start_cycle=None, time=Non
     return out
 
 
+def cycle_maxima(pressure, frequency=None, time=None):
+    """Each whole excitation cycle's maximum pressure [Pa], along a new leading dim ``cycle`` (1, 2, ...: cycle
+    k spans [(k-1)/f, k/f); cycle 1 is the transient).
+
+    The study's peak pressure is the mean of ``cycles`` of these (``peak_pressure``); the whole table shows
+    whether a record has reached its steady answer -- the way to read a run stopped after a few cycles.
+    ``pressure``: DataArray with a ``time`` dim (numpy with ``time`` given); ``frequency`` [Hz] as in
+    ``peak_pressure`` (a scalar here).  A record shorter than one whole cycle is an error.
+    """
+    if not isinstance(pressure, xr.DataArray):
+        if time is None or frequency is None:
+            raise ValueError("cycle_maxima: numpy input needs time= and frequency=")
+        pressure = xr.DataArray(np.asarray(pressure, float), dims=[f"dim_{i}" for i in range(np.ndim(pressure) - 1)]
+                                + ["time"], coords={"time": np.asarray(time, float)})
+    _require(pressure, "pressure")
+    if frequency is None:
+        if "frequency" not in pressure.coords:
+            raise ValueError("cycle_maxima: no frequency given and the pressure has no 'frequency' coordinate")
+        frequency = pressure.coords["frequency"]
+    f = float(frequency)
+    t = pressure["time"].values
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    n_full = int(math.floor((t[-1] + 0.5 * dt) * f + 1e-9))
+    if n_full < 1:
+        raise ValueError(f"cycle_maxima: record of {t[-1]:.4g} s holds no whole cycle at {f:g} Hz")
+    out = xr.concat([peak_pressure(pressure, f, cycles=1, start_cycle=k) for k in range(n_full)], dim="cycle")
+    out = out.assign_coords(cycle=("cycle", np.arange(1, n_full + 1), {"long_name": "excitation cycle (1: transient)"}))
+    out.attrs = {"units": "Pa", "long_name": "largest pressure in each whole excitation cycle"}
+    return out
+
+
 # --------------------------------------------------------------------------- spectra
 
 
