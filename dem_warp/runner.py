@@ -238,6 +238,7 @@ class Run:
                 if any(rec["snap_done"][i] == 0 and t >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
                     return kk
 
+        vibrating = state.step_count >= relax_steps
         try:
             while sample < self.n_samples:
                 vibrating = state.step_count >= relax_steps
@@ -315,8 +316,12 @@ class Run:
             if bar is not None:
                 bar.close()
             path = self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
-            self.log(f"run: stopped at sample {sample}/{self.n_samples}; wrote {path}; "
-                     f"continue with `dem-warp run ... --resume` (from {self.ckpt})")
+            if self.ckpt_sample >= 0:
+                hint = f"continue with `dem-warp run ... --resume` (from {self.ckpt}, sample {self.ckpt_sample})"
+            else:  # stopped before this run's first checkpoint: during the sensor's relaxation, say
+                when = "during the sensor's relaxation" if not vibrating else "before its first"
+                hint = f"no checkpoint of this run yet ({when}): `dem-warp run ... --resume` starts it from the beginning"
+            self.log(f"run: stopped at sample {sample}/{self.n_samples}; wrote {path}; {hint}")
             raise
         finally:
             stop.restore()

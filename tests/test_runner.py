@@ -108,3 +108,33 @@ def test_sigterm_stops_at_the_next_sample_with_a_checkpoint_there(tiny_prepared,
     a, b = xr.open_dataset(full), xr.open_dataset(resumed)
     np.testing.assert_array_equal(a.pressure.values, b.pressure.values)
     np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)
+
+
+def test_a_stop_during_the_sensor_relaxation_says_there_is_nothing_to_resume_from(tiny_prepared, monkeypatch):
+    """A SIGTERM while the inserted sensor relaxes stops at once (no checkpoint is taken inside the relaxation):
+    the log must not point at a checkpoint file that does not exist, and --resume then starts afresh."""
+    import signal
+    from dem_warp.solver import Solver
+    tmp, cfg, _ = tiny_prepared
+    advance = Solver.advance
+
+    def term_first(self, *a, **kw):  # the relaxation's first block (after the sensor's step-by-step growth)
+        out = advance(self, *a, **kw)
+        signal.raise_signal(signal.SIGTERM)
+        return out
+
+    monkeypatch.setattr(Solver, "advance", term_first)
+    msgs = []
+    with pytest.raises(KeyboardInterrupt):
+        Run(cfg, "cpu", out=tmp / "relax_term.nc", progress=False, log=msgs.append).execute()
+    monkeypatch.setattr(Solver, "advance", advance)
+    assert not (tmp / "relax_term.ckpt.nc").exists()
+    stop = [m for m in msgs if m.startswith("run: stopped")]
+    assert len(stop) == 1 and "sample 0/" in stop[0], msgs
+    assert "no checkpoint of this run yet (during the sensor's relaxation)" in stop[0] and ".ckpt.nc" not in stop[0]
+    msgs.clear()
+    r = Run(cfg, "cpu", out=tmp / "relax_term.nc", progress=False, log=msgs.append)
+    r.stop_after = 1
+    with pytest.raises(KeyboardInterrupt):
+        r.execute(resume=True)
+    assert any("starting from the beginning" in m for m in msgs), msgs
