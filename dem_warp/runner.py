@@ -29,7 +29,9 @@
    rewritten with the samples so far (attribute ``complete = 0``).  A
    SIGTERM or the first Ctrl-C stops at the next sample with a checkpoint
    there (during the sensor's relaxation: at once, from the last one; a
-   second Ctrl-C stops at once) and writes the samples so far;
+   second Ctrl-C stops at once) and writes the samples so far; the end of
+   the sensor's relaxation is a checkpoint too (sample 0), so a stop in the
+   vibration's first interval keeps the relaxation;
    ``resume=True`` continues from the last checkpoint and gives the same
    record as an uninterrupted run (bit-identical on the CPU).
 """
@@ -277,6 +279,11 @@ class Run:
                                                                  self.bond_params)
                         if self.w_sensor >= 0:  # where the sensor sits when the board starts
                             rec["sensor_ref"][:] = self.model.wall_data.offset.numpy()[self.w_sensor]
+                        # the relaxed, bonded bed as the vibration's sample 0: a stop from here on keeps the
+                        # relaxation (~20 min at full scale on the CPU) and resumes bit for bit
+                        self._checkpoint(0)
+                        self.log(f"run: the sensor's relaxation is over; checkpoint {self.ckpt} (sample 0): a stop "
+                                 "from here on continues with --resume")
                     continue
                 # vibration: the steps up to the next sample or snapshot as one block
                 # (one captured graph, Solver.advance)

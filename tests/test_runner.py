@@ -47,6 +47,31 @@ def test_resume_gives_the_uninterrupted_record(tiny_prepared):
     np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)
 
 
+def test_a_stop_before_the_first_periodic_checkpoint_keeps_the_sensor_relaxation(tiny_prepared):
+    """The end of the inserted sensor's relaxation is a checkpoint (sample 0): a run stopped in the vibration's
+    first interval (sample 30 of the first 50) resumes from there -- the relaxation is not repeated -- and repeats
+    the uninterrupted record bit for bit."""
+    from dem_warp import checkpoint
+    tmp, cfg, _ = tiny_prepared
+    full = Run(cfg, "cpu", out=tmp / "early_full.nc", progress=False, log=lambda m: None).execute()
+    r = Run(cfg, "cpu", out=tmp / "early.nc", progress=False, log=lambda m: None)
+    r.stop_after = 30
+    assert round(cfg.time.checkpoint_interval * cfg.time.sample_rate) > 30  # before the first periodic one
+    with pytest.raises(KeyboardInterrupt):
+        r.execute()
+    ck = checkpoint.RunCheckpoint.load(tmp / "early.ckpt.nc")
+    assert int(ck.record["sample"][0]) == 0
+    relax_steps = round(cfg.time.sensor_relax_time / cfg.dt)
+    assert int(np.asarray(ck.arrays["step_count"])[0]) == relax_steps  # the relaxed, bonded bed
+    msgs = []
+    resumed = Run(cfg, "cpu", out=tmp / "early.nc", progress=False, log=msgs.append).execute(resume=True)
+    assert any("sample 0/" in m for m in msgs) and not any("relaxation is over" in m for m in msgs), msgs
+    a, b = xr.open_dataset(full), xr.open_dataset(resumed)
+    np.testing.assert_array_equal(a.pressure.values, b.pressure.values)  # CPU: bit-identical
+    np.testing.assert_array_equal(a.pressure_offset.values, b.pressure_offset.values)
+    np.testing.assert_array_equal(a.particle_position.values, b.particle_position.values)
+
+
 def test_free_sensor_moves_with_the_soil_and_resumes_bit_exact(tiny_prepared):
     """sensor.motion = "free": the sensor is a rigid body (steel, its own volume) that the soil moves.
     Its recorded displacement follows the board's drive (positive correlation along x; in this tiny,
