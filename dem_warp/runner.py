@@ -63,6 +63,11 @@ class _Stop(Exception):
     pass
 
 
+def _rate(steps_per_s):
+    """Steps/s for the progress line: three significant digits below 100 (a full-scale CPU run steps at ~2/s)."""
+    return f"{steps_per_s:.3g}" if steps_per_s < 100 else f"{steps_per_s:.0f}"
+
+
 class Run:
     """A vibration run; ``execute()`` returns the output path."""
 
@@ -256,8 +261,8 @@ class Run:
                         k = state.step_count
                         acc_t += dt
                         insertion.grow(cfg, self.model, solver, state, contacts, self.w_sensor, k / grow_steps, k)
-                    else:
-                        n_block = (half_relax_step if k < half_relax_step else relax_steps) - k
+                    else:  # blocks of at most 200 steps, so that progress is seen during a long relaxation
+                        n_block = min((half_relax_step if k < half_relax_step else relax_steps) - k, 200)
                         solver.advance(state, contacts, bonds, n_block)  # captured graphs, as the vibration
                         k = state.step_count
                         acc_t += n_block * dt
@@ -284,6 +289,12 @@ class Run:
                         self._checkpoint(0)
                         self.log(f"run: the sensor's relaxation is over; checkpoint {self.ckpt} (sample 0): a stop "
                                  "from here on continues with --resume")
+                    if bar is not None and (k - bar.n >= 200 or k == relax_steps):
+                        now = time.perf_counter()
+                        bar.set_postfix(relax=f"{k * dt * 1e3:.1f}/{self.relax * 1e3:g}ms",
+                                        sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
+                        bar.update(k - bar.n)
+                        t_last, step_last = now, k
                     continue
                 # vibration: the steps up to the next sample or snapshot as one block
                 # (one captured graph, Solver.advance)
@@ -316,8 +327,8 @@ class Run:
                         self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
                 if bar is not None and (k - bar.n >= 200):
                     now = time.perf_counter()
+                    bar.set_postfix(t=f"{t_vib:.3f}s", sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
                     bar.update(k - bar.n)
-                    bar.set_postfix(t=f"{t_vib:.3f}s", sps=f"{(k - step_last) / max(now - t_last, 1e-9):.0f}")
                     t_last, step_last = now, k
         except KeyboardInterrupt:
             if bar is not None:
