@@ -5,7 +5,8 @@
 
 For each run (a run file as `dem-warp run` writes it, also one stopped early: the samples written so far),
 prints a table of kPa, one row per whole cycle (1: the transient), one column per channel, with the largest
-board force [N] of the cycle and the bonds intact at the record's end.  ``--reference``: also the ratio of
+board force [N] of the cycle (and a free sensor's largest displacements [mm]) and the bonds intact at the
+record's end.  ``--reference``: also the ratio of
 every run's cycle K (default: the last whole cycle all runs hold) to the reference's.  ``--csv``: the
 tables in long form; ``--plot``: the cycle-K maxima against distance, one line per run.
 """
@@ -18,15 +19,25 @@ import xarray as xr
 
 from dem_warp.analysis import cycle_maxima
 
+EXTRA = ["board_force_N", "sensor_x_mm", "sensor_sink_mm"]
+"""The table's columns that are not a channel's pressure."""
+
 
 def cycle_table(ds):
     """DataFrame: rows = whole cycles (1 = transient), columns = channel distances [mm] (kPa), plus
-    ``board_force_N`` (the cycle's largest |board force| [N])."""
-    cm = cycle_maxima(ds.pressure, float(ds.attrs["frequency"]))
+    ``board_force_N`` (the cycle's largest |board force| [N]) and, for a sensor that moves
+    (``sensor.motion = "free"``), ``sensor_x_mm`` / ``sensor_sink_mm`` (the cycle's largest |x| displacement
+    and largest downward displacement of the sensor from its place at the vibration's start [mm])."""
+    f = float(ds.attrs["frequency"])
+    cm = cycle_maxima(ds.pressure, f)
     tab = pd.DataFrame(cm.values / 1e3, index=pd.Index(cm.cycle.values, name="cycle"),
                        columns=[int(round(d * 1e3)) for d in ds.distance.values])
     if "board_force" in ds:
-        tab["board_force_N"] = cycle_maxima(np.abs(ds.board_force), float(ds.attrs["frequency"])).values
+        tab["board_force_N"] = cycle_maxima(np.abs(ds.board_force), f).values
+    if "sensor_displacement" in ds and np.any(ds.sensor_displacement.values != 0.0):
+        u = ds.sensor_displacement
+        tab["sensor_x_mm"] = 1e3 * cycle_maxima(np.abs(u.sel(axis="x")), f).values
+        tab["sensor_sink_mm"] = 1e3 * cycle_maxima(-u.sel(axis="z"), f).values
     return tab
 
 
@@ -50,13 +61,13 @@ def main(argv):
         tables[label] = tab
         print(f"\n{label} ({path}: {span:.3f} s recorded, {len(tab)} whole cycles"
               + (f"; bonds intact {bonds[0]} of {bonds[1]}" if bonds else "") + "), kPa:")
-        print(tab.round(0).astype(int).to_string())
+        print(tab.to_string(formatters={c: ("{:.1f}".format if c in EXTRA[1:] else "{:.0f}".format) for c in tab.columns}))
         for k, r in tab.iterrows():
             rows += [{"run": label, "cycle": k, "distance_mm": d, "peak_kPa": v} for d, v in r.items()
-                     if d != "board_force_N"]
-            if "board_force_N" in r:
-                rows.append({"run": label, "cycle": k, "distance_mm": np.nan, "peak_kPa": np.nan,
-                             "board_force_N": r["board_force_N"]})
+                     if not isinstance(d, str)]
+            extra = {c: r[c] for c in EXTRA if c in r}
+            if extra:
+                rows.append({"run": label, "cycle": k, "distance_mm": np.nan, "peak_kPa": np.nan, **extra})
     k = a.cycle or min(len(t) for t in tables.values())
     if a.reference:
         if a.reference not in tables:
@@ -73,7 +84,7 @@ def main(argv):
         fig, ax = plt.subplots(figsize=(6.4, 4.2))
         for lab, t in tables.items():
             if k in t.index:
-                s = t.loc[k].drop("board_force_N", errors="ignore")
+                s = t.loc[k].drop(EXTRA, errors="ignore")
                 ax.semilogy(s.index.astype(float), s.values, "o-", label=f"{lab} (board force {t.loc[k].get('board_force_N', np.nan):.0f} N)")
         ax.axhline(5.0, color="0.5", ls="--", lw=1, label="5 kPa cut-off")
         ax.set_xlabel("distance from the board face [mm]")

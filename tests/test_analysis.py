@@ -1,6 +1,7 @@
 """Analysis against synthetic signals with known answers."""
 import math
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -336,3 +337,28 @@ def test_section_figure_draws_the_dividing_lines_only_inside_the_soil():
     assert z.max() <= 400.0 + 1e-9 and z.min() >= 0.0
     x_up = ax.get_lines()[0].get_xdata()
     assert abs(x_up.max() - (250.0 + 300.0 / s)) < 1000.0 * 0.75 / 199 + 1e-9  # to the grid's spacing
+
+
+def test_cycle_peaks_script_reads_a_free_sensors_displacement_per_cycle():
+    """scripts/cycle_peaks.py's table: a sensor moving as u_x = a sin(2 pi f t), u_z = -b (1 - cos(2 pi f t)) / 2
+    gives each cycle's largest |u_x| = a and largest sink -u_z = b, to the sampling's 1 - cos(pi f / fs)
+    (the same closed form as cycle_maxima's), in mm; a fixed sensor (u = 0) adds no such columns."""
+    import importlib.util
+    from dem_warp.analysis.synthetic import synthetic_run
+    spec = importlib.util.spec_from_file_location("cycle_peaks", Path(__file__).parents[1] / "scripts" / "cycle_peaks.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    f, fs, a, b = 11.0, 1000.0, 2e-3, 0.5e-3
+    ds = synthetic_run(frequency=f, sample_rate=fs, duration=0.5)
+    tab = mod.cycle_table(ds)
+    assert "sensor_x_mm" not in tab
+    ds["sensor_displacement"] = (("time", "axis"), np.zeros((ds.sizes["time"], 3)))
+    assert "sensor_x_mm" not in mod.cycle_table(ds)  # a fixed sensor's record: zeros
+    w = 2 * np.pi * f * ds.time.values
+    u = np.stack([a * np.sin(w), np.zeros_like(w), -b * (1 - np.cos(w)) / 2], axis=1)
+    ds["sensor_displacement"] = (("time", "axis"), u)
+    tab = mod.cycle_table(ds)
+    tol = 1 - np.cos(np.pi * f / fs)
+    assert len(tab) == 5
+    np.testing.assert_allclose(tab["sensor_x_mm"], 1e3 * a, rtol=tol)
+    np.testing.assert_allclose(tab["sensor_sink_mm"], 1e3 * b, rtol=tol)
