@@ -72,9 +72,10 @@ def main(argv):
     if a.reference:
         if a.reference not in tables:
             ap.error(f"--reference {a.reference!r}: no run of that label (labels: {', '.join(tables)})")
-        ref = tables[a.reference].loc[k]
+        ref = tables[a.reference].loc[k].drop(EXTRA[1:], errors="ignore")  # pressures and the board's force
         print(f"\ncycle {k}, ratio to {a.reference}:")
-        print(pd.DataFrame({lab: t.loc[k] / ref for lab, t in tables.items() if k in t.index}).T.round(2).to_string())
+        print(pd.DataFrame({lab: t.loc[k].reindex(ref.index) / ref for lab, t in tables.items() if k in t.index})
+              .T.round(2).to_string())
     if a.csv:
         pd.DataFrame(rows).to_csv(a.csv, index=False)
     if a.plot:

@@ -339,7 +339,7 @@ def test_section_figure_draws_the_dividing_lines_only_inside_the_soil():
     assert abs(x_up.max() - (250.0 + 300.0 / s)) < 1000.0 * 0.75 / 199 + 1e-9  # to the grid's spacing
 
 
-def test_cycle_peaks_script_reads_a_free_sensors_displacement_per_cycle():
+def test_cycle_peaks_script_reads_a_free_sensors_displacement_per_cycle(tmp_path, capsys):
     """scripts/cycle_peaks.py's table: a sensor moving as u_x = a sin(2 pi f t), u_z = -b (1 - cos(2 pi f t)) / 2
     gives each cycle's largest |u_x| = a and largest sink -u_z = b, to the sampling's 1 - cos(pi f / fs)
     (the same closed form as cycle_maxima's), in mm; a fixed sensor (u = 0) adds no such columns."""
@@ -362,3 +362,12 @@ def test_cycle_peaks_script_reads_a_free_sensors_displacement_per_cycle():
     assert len(tab) == 5
     np.testing.assert_allclose(tab["sensor_x_mm"], 1e3 * a, rtol=tol)
     np.testing.assert_allclose(tab["sensor_sink_mm"], 1e3 * b, rtol=tol)
+    # side by side with a run without a sensor, as --reference: the ratios are over the pressures and force
+    ref = synthetic_run(frequency=f, sample_rate=fs, duration=0.5)
+    ref.to_netcdf(tmp_path / "ref.nc")
+    ds.to_netcdf(tmp_path / "free.nc")
+    assert mod.main([f"ref={tmp_path / 'ref.nc'}", f"free={tmp_path / 'free.nc'}", "--reference", "ref",
+                     "--csv", str(tmp_path / "t.csv")]) == 0
+    out = capsys.readouterr().out
+    ratios = out.split("ratio to ref:")[1].splitlines()
+    assert "sensor_x_mm" not in out.split("ratio to ref:")[1] and ratios[-1].split()[1:3] == ["1.0", "1.0"]
