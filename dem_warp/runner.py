@@ -234,6 +234,15 @@ class Run:
         t_last = time.perf_counter()
         step_last = state.step_count
         t_vib0 = k_vib0 = io0 = None
+
+        def tick(k, **postfix):
+            """The progress bar to step k, its line naming ``postfix`` and the steps/s since the last tick."""
+            nonlocal t_last, step_last
+            now = time.perf_counter()
+            bar.set_postfix(**postfix, sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
+            bar.update(k - bar.n)
+            t_last, step_last = now, k
+
         def next_event(k):
             """Smallest step index > k that ends a sample or is due for a snapshot."""
             kk = k
@@ -285,16 +294,12 @@ class Run:
                         if self.w_sensor >= 0:  # where the sensor sits when the board starts
                             rec["sensor_ref"][:] = self.model.wall_data.offset.numpy()[self.w_sensor]
                         # the relaxed, bonded bed as the vibration's sample 0: a stop from here on keeps the
-                        # relaxation (~20 min at full scale on the CPU) and resumes bit for bit
+                        # relaxation (~10 min at full scale on the CPU) and resumes bit for bit
                         self._checkpoint(0)
                         self.log(f"run: the sensor's relaxation is over; checkpoint {self.ckpt} (sample 0): a stop "
                                  "from here on continues with --resume")
                     if bar is not None and (k - bar.n >= 200 or k == relax_steps):
-                        now = time.perf_counter()
-                        bar.set_postfix(relax=f"{k * dt * 1e3:.1f}/{self.relax * 1e3:g}ms",
-                                        sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
-                        bar.update(k - bar.n)
-                        t_last, step_last = now, k
+                        tick(k, relax=f"{k * dt * 1e3:.1f}/{self.relax * 1e3:g}ms")
                     continue
                 # vibration: the steps up to the next sample or snapshot as one block
                 # (one captured graph, Solver.advance)
@@ -326,10 +331,7 @@ class Run:
                         self._checkpoint(sample)
                         self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
                 if bar is not None and (k - bar.n >= 200):
-                    now = time.perf_counter()
-                    bar.set_postfix(t=f"{t_vib:.3f}s", sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
-                    bar.update(k - bar.n)
-                    t_last, step_last = now, k
+                    tick(k, t=f"{t_vib:.3f}s")
         except KeyboardInterrupt:
             if bar is not None:
                 bar.close()

@@ -19,7 +19,9 @@ import xarray as xr
 
 from dem_warp.analysis import cycle_maxima
 
-EXTRA = ["board_force_N", "sensor_x_mm", "sensor_sink_mm"]
+SENSOR_COLUMNS = ["sensor_x_mm", "sensor_sink_mm"]
+"""A free sensor's displacement columns [mm]."""
+EXTRA = ["board_force_N"] + SENSOR_COLUMNS
 """The table's columns that are not a channel's pressure."""
 
 
@@ -61,7 +63,7 @@ def main(argv):
         tables[label] = tab
         print(f"\n{label} ({path}: {span:.3f} s recorded, {len(tab)} whole cycles"
               + (f"; bonds intact {bonds[0]} of {bonds[1]}" if bonds else "") + "), kPa:")
-        print(tab.to_string(formatters={c: ("{:.1f}".format if c in EXTRA[1:] else "{:.0f}".format) for c in tab.columns}))
+        print(tab.to_string(formatters={c: ("{:.1f}".format if c in SENSOR_COLUMNS else "{:.0f}".format) for c in tab.columns}))
         for k, r in tab.iterrows():
             rows += [{"run": label, "cycle": k, "distance_mm": d, "peak_kPa": v} for d, v in r.items()
                      if not isinstance(d, str)]
@@ -72,7 +74,7 @@ def main(argv):
     if a.reference:
         if a.reference not in tables:
             ap.error(f"--reference {a.reference!r}: no run of that label (labels: {', '.join(tables)})")
-        ref = tables[a.reference].loc[k].drop(EXTRA[1:], errors="ignore")  # pressures and the board's force
+        ref = tables[a.reference].loc[k].drop(SENSOR_COLUMNS, errors="ignore")  # pressures and the board's force
         print(f"\ncycle {k}, ratio to {a.reference}:")
         print(pd.DataFrame({lab: t.loc[k].reindex(ref.index) / ref for lab, t in tables.items() if k in t.index})
               .T.round(2).to_string())

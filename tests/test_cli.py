@@ -218,7 +218,7 @@ def test_cli_run_not_on_a_terminal_logs_progress(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     prog = [ln for ln in r.stderr.splitlines() if " steps (" in ln and "ETA" in ln]
     assert any(ln.startswith("settle:") for ln in prog) and any("quickstart_" in ln for ln in prog)
-    # the inserted sensor's relaxation shows progress too (at full scale on the CPU it lasts ~20 min)
+    # the inserted sensor's relaxation shows progress too (at full scale on the CPU it lasts ~10 min)
     relax = [ln for ln in prog if "quickstart_" in ln and "relax=" in ln]
     assert relax and relax[-1].split("relax=")[1].startswith("20.0/20ms"), prog
 
