@@ -62,12 +62,21 @@ def main():
             per[kernel.key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] += \
                 (time.perf_counter() - s) * 1e3
             return out
-        wp.launch = timed
+        real_cmd = wp.Launch.launch  # the slab step replays recorded launches (K.recording)
+
+        def timed_cmd(cmd, *args, **kw):
+            s = time.perf_counter()
+            out = real_cmd(cmd, *args, **kw)
+            th = threading.current_thread().name
+            per[cmd.kernel.key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] += \
+                (time.perf_counter() - s) * 1e3
+            return out
+        wp.launch, wp.Launch.launch = timed, timed_cmd
         try:
             for _ in range(a.steps):
                 solver.step(state, contacts, bl)
         finally:
-            wp.launch = real
+            wp.launch, wp.Launch.launch = real, real_cmd
     wall = (time.perf_counter() - t0) / a.steps * 1e3
     n = model.particle_count
     total = sum(per.values()) / a.steps  # with threads: the threads' busy times added

@@ -21,6 +21,7 @@ import warp as wp
 
 from . import kernels as K
 from .contacts import Contacts
+from .crew import Crew
 from .errors import ConfigError, check_range
 from .laws.bond import BondParams, make_bond_params
 from .model import Model, State
@@ -247,9 +248,13 @@ class Solver:
         self.layout = layout
         self.half = {"full": 0, "half": 1, "slab": 2}[layout]
         self.graph = False
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-step")
+        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-build")
+        self._crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
         if layout == "slab":
-            self._slab_key, self._slab_rows = None, 0
+            self._slab_key, self._slab_rows, self._plan = None, 0, None
+            self.reuse_launches = True
+            """The slab step replays its recorded launches until their key changes (_slab_plan); False records
+            them afresh every step (what an eager launch packs: tests compare the two bit for bit)."""
             return
         S, d = self.slices, m.device
         nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
@@ -315,74 +320,111 @@ class Solver:
         return self._slab
 
     def _fan_out(self, task, n: int):
-        """task(0), ..., task(n - 1) at once: 1..n-1 on the pool, 0 on the calling thread (one hand-off fewer a
-        stage, none on one thread; the same tasks as on the pool alone, so the same bits); returns when all are
-        done, re-raising the first error after every task has ended."""
-        futures = [self._pool.submit(task, k) for k in range(1, n)]
-        try:
-            task(0)
-        finally:
-            errors = [f.exception() for f in futures]
-        for e in errors:
-            if e is not None:
-                raise e
+        """task(0), ..., task(n - 1) at once: 0 on the calling thread, k on the crew's worker k (the same task on
+        the same thread every stage; the tasks, not the threads, fix the bits); returns when all are done,
+        re-raising the first error after every task has ended."""
+        self._crew.fan_out(task, n)
+
+    def _slab_plan(self, state: State, contacts: Contacts, b: Bonds, halt):
+        """The slab step's launches, recorded (K.recording) and kept until anything they were recorded with
+        changes: a build (a new schedule, the list swapped), the state, bonds, probes, halt flag, dt, damping,
+        skins, the contact-while-bonded switch.  The recorded arguments are the ones the eager launches would
+        pack, so the step's bits are the same; the cache holds the objects of its key, so no id is reused."""
+        sch, porder, border = self._slab_schedule(contacts, b)
+        key = (self._slab_key, id(state), id(b), b.count, id(self.probes), id(halt), self.dt, self.damping,
+               self.contact_while_bonded, contacts.skin, contacts.wall_skin, id(self._slab_walls),
+               id(self._slab_probes), self.threads)
+        hit = self._plan
+        if hit is not None and hit[0] == key and self.reuse_launches:
+            return sch, hit[2]
+        m = self.model
+        contact_bonded = int(self.contact_while_bonded or b.count == 0)
+        plan = {}
+        with K.recording() as cmds:
+            if m.wall_data.count:
+                K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
+        plan["pre"] = cmds
+        plan["work"] = []
+        for phase in (0, 1):
+            per = []
+            for t in range(self.threads):
+                (plo, phi), (blo, bhi) = sch.ranges[phase][t]
+                with K.recording() as cmds:
+                    if bhi > blo:
+                        K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk,
+                                       halt=halt, dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=t,
+                                       order=border, slab=contacts.slab)
+                    if phi > plo:
+                        K.launch_forces(state, m, contacts, b, self._slab_probes, dt=self.dt, use_bonds=0,
+                                        contact_bonded=contact_bonded, half=2, chunk=self.chunk, halt=halt,
+                                        dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls,
+                                        order=porder)
+                per.append(cmds)
+            plan["work"].append(per)
+        blo, bhi = sch.far
+        with K.recording() as cmds:
+            if bhi > blo:  # bonds stretched across more than one slab: alone, after both phases
+                K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
+                               dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=0, order=border,
+                               slab=contacts.slab)
+        plan["far"] = cmds
+        n, T = m.particle_count, self.threads
+        cut = np.linspace(0, n, T + 1).astype(int)
+        plan["integrate"] = []
+        for k in range(T):
+            with K.recording() as cmds:
+                K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
+                                   dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]), end=int(cut[k + 1]))
+            plan["integrate"].append(cmds)
+        with K.recording() as cmds:
+            if m.free_walls:
+                K.launch_wall_free(state, m, dt=self.dt, halt=halt)
+            K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
+        plan["post"] = cmds
+        rows, wd, sums = sch.slab_count, m.wall_data, []
+        if wd.count:  # (destination, rows x sums, added or set): numpy views of the CPU arrays
+            nw = wd.count
+            for name, add in (("force", False), ("torque", False), ("impulse", True), ("face_impulse", True)):
+                acc = self._acc[name].numpy()
+                sums.append((getattr(wd, name).numpy()[:nw], acc[: rows * nw].reshape((rows, nw) + acc.shape[1:]), add))
+        if self.probes.count:
+            npr = self.probes.count
+            sums.append((self.probes.moment_impulse.numpy()[:npr],
+                         self._acc["moment_impulse"].numpy()[: rows * npr].reshape(rows, npr, 3, 3), True))
+        plan["sums"] = sums
+        self._plan = (key, (state, contacts, b, self.probes, halt, self._slab_walls, self._slab_probes), plan)
+        return sch, plan
 
     def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt):
-        m = self.model
-        n = m.particle_count
         if contacts.half != 2:
             raise ConfigError("Contacts.half", contacts.half, "2 with threads in the 'slab' layout (make the "
                               "contacts with Solver.contacts, or restore them with checkpoint.restore_contacts)")
-        sch, porder, border = self._slab_schedule(contacts, b)
-        if m.wall_data.count:
-            K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
+        sch, plan = self._slab_plan(state, contacts, b, halt)
+        for c in plan["pre"]:
+            c.launch()
         for a in self._acc.values():
             a.zero_()
         for a in (state.f, state.torque, state.rolling, state.load):
             a.zero_()
-        contact_bonded = int(self.contact_while_bonded or b.count == 0)
 
-        def work(phase, t):
-            (plo, phi), (blo, bhi) = sch.ranges[phase][t]
-            if bhi > blo:
-                K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
-                               dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=t, order=border,
-                               slab=contacts.slab)
-            if phi > plo:
-                K.launch_forces(state, m, contacts, b, self._slab_probes, dt=self.dt, use_bonds=0,
-                                contact_bonded=contact_bonded, half=2, chunk=self.chunk, halt=halt,
-                                dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls, order=porder)
+        def run(cmds):
+            for c in cmds:
+                c.launch()
 
         T = self.threads
         for phase in (0, 1):
-            self._fan_out(lambda t: work(phase, t), T)
-        blo, bhi = sch.far
-        if bhi > blo:  # bonds stretched across more than one slab: alone, after both phases
-            K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
-                           dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=0, order=border,
-                           slab=contacts.slab)
+            work = plan["work"][phase]
+            self._fan_out(lambda t: run(work[t]), T)
+        run(plan["far"])
         # the walls' and probes' sums, row by row in slab order (CPU arrays: numpy views)
-        rows = sch.slab_count
-        wd = m.wall_data
-        if wd.count:
-            nw = wd.count
-            acc = {k: self._acc[k].numpy()[: rows * nw].reshape((rows, nw) + self._acc[k].numpy().shape[1:])
-                   for k in ("force", "torque", "impulse", "face_impulse")}
-            wd.force.numpy()[:nw] = acc["force"].sum(0)
-            wd.torque.numpy()[:nw] = acc["torque"].sum(0)
-            wd.impulse.numpy()[:nw] += acc["impulse"].sum(0)
-            wd.face_impulse.numpy()[:nw] += acc["face_impulse"].sum(0)
-        if self.probes.count:
-            npr = self.probes.count
-            mi = self._acc["moment_impulse"].numpy()[: rows * npr].reshape(rows, npr, 3, 3)
-            self.probes.moment_impulse.numpy()[:npr] += mi.sum(0)
-        cut = np.linspace(0, n, T + 1).astype(int)
-        self._fan_out(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt,
-                                                   chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]),
-                                                   start=int(cut[k]), end=int(cut[k + 1])), T)
-        if m.free_walls:
-            K.launch_wall_free(state, m, dt=self.dt, halt=halt)
-        K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
+        for dst, src, add in plan["sums"]:
+            if add:
+                dst += src.sum(0)
+            else:
+                dst[...] = src.sum(0)
+        integrate = plan["integrate"]
+        self._fan_out(lambda k: run(integrate[k]), T)
+        run(plan["post"])
 
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
         if self.layout == "slab":

@@ -12,9 +12,10 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(threads, half=None, steps=300, layout="full"):
+def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True):
     """A jittered lattice over an oscillating floor in a box, bonds in the lowest layer, two probes; runs
-    ``steps`` steps (several neighbour-list rebuilds) and returns the state and the readings."""
+    ``steps`` steps (several neighbour-list rebuilds; each of ``changes``, f(solver), at equal intervals
+    between) and returns the state and the readings.  ``reuse``: the slab layout's Solver.reuse_launches."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
                 gravity=(0.0, 0.0, -9.81))
     g = np.stack(np.meshgrid(np.arange(6), np.arange(6), np.arange(8), indexing="ij"), -1).reshape(-1, 3)
@@ -32,13 +33,20 @@ def scene(threads, half=None, steps=300, layout="full"):
     solver = dw.Solver(model, dt=2e-5, probes=probes, threads=threads, **({"layout": layout} if threads else {}))
     if half is not None:
         solver.half = half
+    if layout == "slab" and threads:
+        solver.reuse_launches = reuse
     state = model.state()
     c = solver.contacts(state)
     bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
     keep = np.isin(bonds.pairs, np.nonzero(g[:, 2] == 0)[0]).all(1)
     bonds = dw.Bonds(model, bonds.pairs[keep], bonds.params)
     r0 = c.rebuild_count
-    solver.advance(state, c, bonds, steps)
+    changes = list(changes)
+    cut = np.linspace(0, steps, len(changes) + 2).astype(int)
+    for k in range(len(changes) + 1):
+        if k:
+            changes[k - 1](solver)
+        solver.advance(state, c, bonds, int(cut[k + 1] - cut[k]))
     wd = model.wall_data
     return {"x": state.x.numpy(), "v": state.v.numpy(), "w": state.omega.numpy(), "f": state.f.numpy(),
             "t": state.time.numpy(), "wall_force": wd.force.numpy(), "wall_impulse": wd.impulse.numpy(),
@@ -104,6 +112,25 @@ def test_slab_layout_equals_the_serial_half_list_step_to_rounding():
         a, b = np.asarray(thr[k], float), np.asarray(ser[k], float)
         np.testing.assert_allclose(a, b, rtol=0, atol=m * eps * np.abs(b).max(), err_msg=k)
     assert not np.array_equal(thr["f"], ser["f"])  # another order of additions: the comparison is not trivial
+
+
+def test_slab_step_replaying_its_recorded_launches_equals_launches_packed_afresh_each_step():
+    """The slab step records its launches once and replays them until a build, the bonds, dt, damping or the
+    contact switch change (Solver._slab_plan); recording them afresh every step (reuse_launches = False: the
+    arguments an eager launch packs) gives the same bits over 300 steps with rebuilds, bonds, a moving floor
+    and probes, with damping, then the contact switch changed on the way."""
+    def damp(solver):
+        solver.damping = 0.3
+
+    def switch(solver):
+        solver.contact_while_bonded = False
+    replay = scene(2, layout="slab", changes=(damp, switch))
+    fresh = scene(2, layout="slab", changes=(damp, switch), reuse=False)
+    plain = scene(2, layout="slab")
+    assert replay["rebuilds"] >= 2
+    for k in ("x", "v", "w", "f", "wall_force", "wall_impulse", "face_impulse", "probe", "bond_fn"):
+        np.testing.assert_array_equal(np.asarray(replay[k]), np.asarray(fresh[k]), err_msg=k)
+    assert not np.array_equal(replay["v"], plain["v"])  # the change took effect in the replayed run too
 
 
 def _slab_bed(threads, reverse=False):
@@ -344,3 +371,46 @@ def test_threaded_build_gives_the_serial_list(capacity):
         assert g == h
     assert (out[0][2] > 0) == (capacity == 2)
     assert np.any(out[0][1][2] != 0)  # history was carried: the comparison covers it
+
+
+def test_crew_runs_task_k_on_its_own_worker_every_stage_and_ends_its_workers():
+    """dem_warp.crew: task 0 on the caller, task k on worker k in every fan-out (a pool hands it to any idle
+    worker); errors come back after every task has ended; close() and collection end the workers."""
+    import gc
+    import threading
+    import time
+    from dem_warp.crew import Crew
+    crew = Crew(3)
+    seen = [{k: None for k in range(3)} for _ in range(20)]
+
+    def stage(r):
+        def task(k):
+            time.sleep(0.001 * (k == 0))  # let the workers race for the tasks, as a pool's would
+            seen[r][k] = threading.get_ident()
+        return task
+    for r in range(20):
+        crew.fan_out(stage(r), 3)
+    here = threading.get_ident()
+    assert {s[0] for s in seen} == {here}
+    assert len({s[1] for s in seen}) == 1 and len({s[2] for s in seen}) == 1  # one thread each, every stage
+    assert len({here, seen[0][1], seen[0][2]}) == 3
+    crew.fan_out(stage(0), 2)  # fewer tasks than workers: worker 2 idles
+    with pytest.raises(ValueError, match="1 to 3"):
+        crew.fan_out(stage(0), 4)
+    before = threading.active_count()
+    crew.close()
+    crew.close()  # idempotent
+    for _ in range(100):
+        if threading.active_count() == before - 2:
+            break
+        time.sleep(0.01)
+    assert threading.active_count() == before - 2
+    with pytest.raises(RuntimeError, match="closed"):
+        crew.fan_out(stage(0), 1)
+    Crew(2)  # not kept: collected, its worker ends
+    gc.collect()
+    for _ in range(100):
+        if threading.active_count() == before - 2:
+            break
+        time.sleep(0.01)
+    assert threading.active_count() == before - 2

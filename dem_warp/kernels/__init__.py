@@ -16,7 +16,7 @@ Layout (see docs/architecture.md):
 """
 from .bonds import bond_kernel, bonded_pair, launch_bonds
 from .common import (MOTION_FIXED, MOTION_FREE, MOTION_SINE, MOTION_VELOCITY, BondList, NeighborList, Particles, Probes, Walls,
-                     launch, nbr_slot)
+                     launch, nbr_slot, recording)
 from .forces import add_reactions_kernel, force_kernel, launch_add_reactions, launch_forces
 from .integrate import advance_time_kernel, integrate_kernel, kahan_add, launch_advance_time, launch_integrate
 from .neighbors import (build_neighbors_kernel, copy_list_kernel, launch_build_neighbors, launch_copy_list,

@@ -1,5 +1,8 @@
 """Shared data of the step kernels: the structs they take (particles, walls, neighbour list, bonds, probes),
 the motion codes and the named-argument launcher."""
+import contextlib
+import threading
+
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
@@ -18,7 +21,29 @@ def launch(kernel, dim: int, device, **named):
     extra = [n for n in named if n not in names]
     if missing or extra:
         raise TypeError(f"{kernel.key}: missing arguments {missing}, unknown arguments {extra}")
+    into = getattr(_recording, "into", None)
+    if into is not None:  # recorded, not run: wp.Launch keeps the packed arguments (and the arrays alive)
+        into.append(wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device, record_cmd=True))
+        return
     wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device)
+
+
+_recording = threading.local()
+
+
+@contextlib.contextmanager
+def recording():
+    """Within the block, :func:`launch` (every launcher's) records its launch instead of running it: yields the
+    list of ``wp.Launch`` objects, in call order, that ``cmd.launch()`` replays later with the arguments of the
+    moment of recording (arrays by their memory, scalars and structs by value) -- the threaded CPU step's
+    replacement for a captured graph, each replay ~10 us of Python instead of ~100 us packing the arguments
+    (and holding the GIL) again.  Per thread; blocks nest."""
+    prev = getattr(_recording, "into", None)
+    _recording.into = []
+    try:
+        yield _recording.into
+    finally:
+        _recording.into = prev
 
 
 @wp.struct
