@@ -19,7 +19,7 @@ stretched past a slab's width) runs after both phases, alone.  The walls'
 and probes' sums go to one row per slab, added in slab order after the
 phases.
 
-    s = schedule(slab, bond_pairs, threads)
+    s = schedule(slab, bond_pairs, threads, rows)
     s.particles, s.bonds                # work orders (indices), phase 0 then phase 1 (then the far bonds)
     s.ranges[phase][t]                  # ((p_lo, p_hi), (b_lo, b_hi)): thread t's slice of both orders
     s.far                               # (b_lo, b_hi): the far bonds' slice of s.bonds
@@ -48,10 +48,12 @@ class Schedule:
     """Slabs in use (rows of the walls' and probes' sums) [-]."""
 
 
-def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int) -> Schedule:
+def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows: np.ndarray | None = None) -> Schedule:
     """The coloured schedule for particle slabs ``slab`` (int [N], from 0), bonds ``bond_pairs`` (int [B, 2])
     and ``threads`` threads: each thread takes a run of whole slabs of a colour, the runs balanced by their
-    particles plus bonds."""
+    particles plus bonds plus, given ``rows`` (int [N]: the pairs in each particle's row of the list), pairs
+    -- each a unit of work (the force kernel's cost is mostly its pairs).  Which thread takes which slab
+    changes no bit of the result, only the balance."""
     slab = np.asarray(slab, np.int64)
     n = len(slab)
     n_slab = int(slab.max()) + 1 if n else 1
@@ -76,6 +78,8 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int) -> S
         ps, bs = slab[p], bslab[b]
         mine = np.arange(c, n_slab, 2)
         w = np.bincount(ps, minlength=n_slab)[mine] + np.bincount(bs, minlength=n_slab)[mine]
+        if rows is not None:
+            w = w + np.bincount(ps, weights=np.asarray(rows)[p], minlength=n_slab)[mine].astype(np.int64)
         cum = np.cumsum(w)
         total = int(cum[-1]) if len(cum) else 0
         # thread t takes the slabs mine[k_t:k_{t+1}], the cuts where the running weight passes t/threads

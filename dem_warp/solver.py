@@ -311,7 +311,8 @@ class Solver:
         from .slabs import schedule
         key = (id(contacts), contacts._rebuilds_host, id(contacts.list), id(b), b.count)
         if key != self._slab_key:
-            sch = schedule(contacts.slab.numpy(), b.pairs if b.count else None, self.threads)
+            sch = schedule(contacts.slab.numpy(), b.pairs if b.count else None, self.threads,
+                           contacts.list.count.numpy())
             d = self.model.device
             self._slab = (sch, wp.array(sch.particles, dtype=int, device=d),
                           wp.array(sch.bonds if len(sch.bonds) else np.zeros(1, np.int32), dtype=int, device=d))

@@ -176,6 +176,19 @@ def test_slab_schedule_never_lets_two_threads_write_one_particle():
     assert max(clash) > 0  # what the check catches
 
 
+def test_slab_schedule_balances_the_pairs_in_the_rows_when_given():
+    """Eight slabs of 10 particles; the rows of slab 0 hold 40 pairs each, the others none.  By particles
+    alone the two threads of phase 0 (slabs 0, 2 | 4, 6) carry 20 particles each; with the pairs counted
+    (0: 410 units, 2, 4, 6: 10 each) thread 0 takes slab 0 alone, thread 1 slabs 2, 4 and 6."""
+    from dem_warp.slabs import schedule
+    slab = np.repeat(np.arange(8), 10)
+    rows = np.where(slab == 0, 40, 0)
+    plain, weighted = schedule(slab, None, 2), schedule(slab, None, 2, rows)
+    sizes = lambda s: [hi - lo for (lo, hi), _ in s.ranges[0]]
+    assert sizes(plain) == [20, 20] and sizes(weighted) == [10, 30]
+    assert sorted(weighted.particles) == list(range(80))
+
+
 def test_slab_layout_resumes_from_a_checkpoint_bit_for_bit(tmp_path):
     """A checkpoint written by the slab layout and restored into it (slabs numbered again from the build's
     positions) continues bit for bit; one restored into the serial half list continues to rounding."""
