@@ -23,7 +23,9 @@ def launch(kernel, dim: int, device, **named):
         raise TypeError(f"{kernel.key}: missing arguments {missing}, unknown arguments {extra}")
     into = getattr(_recording, "into", None)
     if into is not None:  # recorded, not run: wp.Launch keeps the packed arguments (and the arrays alive)
-        into.append(wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device, record_cmd=True))
+        cmd = wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device, record_cmd=True)
+        if cmd is not None:  # None: an empty launch (dim 0), which does nothing
+            into.append(cmd)
         return
     wp.launch(kernel, dim=dim, inputs=[named[n] for n in names], device=device)
 
