@@ -27,7 +27,7 @@ def _scene_args(p):
     p.add_argument("--device", default=None, help="warp device: cpu or cuda:0 (default: cuda:0 if present)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=_threads, default="auto",
-                   help="CPU threads of each step: auto (default: every core for beds of 50 k particles or more, "
+                   help="CPU threads of each step: auto (default: every core for beds of 10 k particles or more, "
                         "the serial step below), N (the coloured slab layout: bit-identical for any N), or 0 "
                         "(the serial step); 1.1-1.4x the serial step on 2 cores at 200-400 k (BENCHMARKS.md)")
 

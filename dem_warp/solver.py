@@ -29,9 +29,9 @@ from .model import Model, State
 MAX_SLICES = 64
 """Most particle slices a threaded CPU step may use (Solver.slices)."""
 
-AUTO_THREADS_MIN_PARTICLES = 50_000
+AUTO_THREADS_MIN_PARTICLES = 10_000
 """Solver(threads="auto"): beds of at least this many particles step on every core; smaller ones serially
-(below it the threaded step's per-step Python outweighs the second core; BENCHMARKS.md)."""
+(on 2 cores, 2026-12-17: 1.2x the serial step at 10 000, 1.0-1.2x at 5 000; BENCHMARKS.md)."""
 
 
 def auto_threads(model: Model) -> int | None:
