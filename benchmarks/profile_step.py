@@ -53,24 +53,18 @@ def main():
         for r in wp.timing_end():
             per[r.name.split("_cuda_kernel")[0].split("(")[0]] += r.elapsed  # ms
     else:
-        real = wp.launch
+        real, real_cmd = wp.launch, wp.Launch.launch  # the slab step replays recorded launches (K.recording)
 
-        def timed(kernel, *args, **kw):
-            s = time.perf_counter()
-            out = real(kernel, *args, **kw)
-            th = threading.current_thread().name
-            per[kernel.key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] += \
-                (time.perf_counter() - s) * 1e3
-            return out
-        real_cmd = wp.Launch.launch  # the slab step replays recorded launches (K.recording)
-
-        def timed_cmd(cmd, *args, **kw):
-            s = time.perf_counter()
-            out = real_cmd(cmd, *args, **kw)
-            th = threading.current_thread().name
-            per[cmd.kernel.key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] += \
-                (time.perf_counter() - s) * 1e3
-            return out
+        def timer(run, kernel_of):
+            def timed(first, *args, **kw):
+                s = time.perf_counter()
+                out = run(first, *args, **kw)
+                th = threading.current_thread().name
+                per[kernel_of(first).key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] \
+                    += (time.perf_counter() - s) * 1e3
+                return out
+            return timed
+        timed, timed_cmd = timer(real, lambda k: k), timer(real_cmd, lambda cmd: cmd.kernel)
         wp.launch, wp.Launch.launch = timed, timed_cmd
         try:
             for _ in range(a.steps):

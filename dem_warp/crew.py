@@ -4,8 +4,8 @@ A stage of the slab step (dem_warp.slabs) is N tasks, one a thread, each a few r
 (Warp's CPU launch releases the GIL, so they run at once).  A ``ThreadPoolExecutor`` hands task k to
 whichever of its idle workers wakes first, so the same slab's work moves between threads -- and with them
 between cores and their caches -- from stage to stage; a crew keeps task k on its own thread, woken by an
-event of its own.  Measured on the project's 2-core machine (BENCHMARKS.md, 'A crew instead of a pool'):
-the slab step on two threads 1.1-1.2x faster than with the pool.
+event of its own.  Measured on the project's 2-core machine (BENCHMARKS.md, 'Where it stands'): the slab
+step on two threads 1.07x faster than with the pool (median of 30 paired rounds, IQR 1.00-1.20).
 
     crew = Crew(3)            # workers 1 and 2; task 0 runs on the caller
     crew.fan_out(task, 3)     # task(0) here, task(1), task(2) on the workers; returns when all have ended

@@ -249,8 +249,8 @@ class Solver:
         self.half = {"full": 0, "half": 1, "slab": 2}[layout]
         self.graph = False
         self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-build")
-        self._crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
         if layout == "slab":
+            self._crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
             self._slab_key, self._slab_rows, self._plan = None, 0, None
             self.reuse_launches = True
             """The slab step replays its recorded launches until their key changes (_slab_plan); False records

@@ -38,7 +38,7 @@ def recording():
     """Within the block, :func:`launch` (every launcher's) records its launch instead of running it: yields the
     list of ``wp.Launch`` objects, in call order, that ``cmd.launch()`` replays later with the arguments of the
     moment of recording (arrays by their memory, scalars and structs by value) -- the threaded CPU step's
-    replacement for a captured graph, each replay ~10 us of Python instead of ~100 us packing the arguments
+    replacement for a captured graph, each replay ~13 us of Python instead of ~116 us packing the force kernel's arguments
     (and holding the GIL) again.  Per thread; blocks nest."""
     prev = getattr(_recording, "into", None)
     _recording.into = []
