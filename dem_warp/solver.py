@@ -271,13 +271,7 @@ class Solver:
         self._slice_walls, self._slice_probes = [], []
         wd, pr = m.wall_data, self.probes
         for k in range(S):
-            w = K.Walls()
-            for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time", "inv_mass",
-                         "offset", "velocity", "sense_normal"):
-                setattr(w, name, getattr(wd, name))
-            for name in ("force", "torque", "impulse", "face_impulse"):
-                setattr(w, name, self._acc[name][k])
-            self._slice_walls.append(w)
+            self._slice_walls.append(K.walls_with_sums(wd, {name: self._acc[name][k] for name in K.WALL_SUMS}))
             p = K.Probes()
             p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
             p.moment_impulse = self._acc["moment_impulse"][k]
@@ -295,12 +289,7 @@ class Solver:
                      "impulse": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
                      "face_impulse": wp.zeros(rows * nw, dtype=float, device=d),
                      "moment_impulse": wp.zeros(rows * npr, dtype=wp.mat33, device=d)}
-        w, wd = K.Walls(), m.wall_data
-        for name in ("count", "mesh", "material", "motion", "motion_vector", "frequency", "phase", "start_time", "inv_mass",
-                     "offset", "velocity", "sense_normal"):
-            setattr(w, name, getattr(wd, name))
-        for name in ("force", "torque", "impulse", "face_impulse"):
-            setattr(w, name, self._acc[name])
+        w = K.walls_with_sums(m.wall_data, self._acc)
         p, pr = K.Probes(), self.probes
         p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
         p.moment_impulse = self._acc["moment_impulse"]

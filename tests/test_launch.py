@@ -35,7 +35,7 @@ def test_force_kernel_launch_bounds_follow_the_environment():
     import subprocess
     import sys
     code = ("import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; "
-            "print(F.force_kernel.options.get('launch_bounds'))")
+            "print(F.force_kernel_for(0, False, True, True).options.get('launch_bounds'))")
     for value, expected in (("2", "(256, 2)"), ("0", "None"), (None, "None")):
         env = {k: v for k, v in __import__("os").environ.items() if k != "DEM_WARP_FORCE_BLOCKS"}
         if value is not None:

@@ -97,6 +97,18 @@ class Walls:
     """Integral of the sensing face's normal force since the last sample [N s], shape [W]."""
 
 
+WALL_SUMS = ("force", "torque", "impulse", "face_impulse")
+"""The fields of :class:`Walls` the force kernel adds into (a threaded step gives each slice or slab its own)."""
+
+
+def walls_with_sums(walls, sums):
+    """A copy of the :class:`Walls` struct ``walls`` whose WALL_SUMS fields are ``sums[name]``."""
+    w = Walls()
+    for name in Walls.vars:
+        setattr(w, name, sums[name] if name in WALL_SUMS else getattr(walls, name))
+    return w
+
+
 @wp.struct
 class NeighborList:
     capacity: int

@@ -1,4 +1,5 @@
 """Forces: particle pairs (Hertz-Mindlin, rolling), walls and the gathered bond forces, per particle."""
+import functools
 import os
 
 import warp as wp
@@ -21,11 +22,14 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                   t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
                   half: int, n_end: int, fr_out: wp.array(dtype=wp.vec3), tr_out: wp.array(dtype=wp.vec3),
                   rr_out: wp.array(dtype=float), lr_out: wp.array(dtype=float), row: int,
+                  split: int, any_probes: int,
                   f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
     order as a single loop, so the bits do not change); with half != 0 the reactions go to j by atomics: into
-    the outputs when j < n_end, else into the reaction buffers *r_out (a threaded step's cross-slice sums);
-    a probe's share of j's moment into the probe sums' row ``row`` (a slab's, in the slab layout; else 0)."""
+    the outputs, or with ``split`` when j >= n_end into the reaction buffers *r_out (a threaded step's
+    cross-slice sums); with ``any_probes`` a probe's share of j's moment into the probe sums' row ``row`` (a
+    slab's, in the slab layout; else 0).  The kernel passes half, contact_bonded, split and any_probes as
+    constants of its variant (force_kernel_for), so the compiler drops the code they switch off."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -64,7 +68,7 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             if probe >= 0:
                 sig += wp.outer(li * n, fc)
             if half != 0:
-                if j < n_end:  # j in this launch's range: its sums directly
+                if split == 0 or j < n_end:  # j in this launch's range: its sums directly
                     wp.atomic_add(f_out, j, -fc)
                     wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
                     wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
@@ -74,7 +78,7 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                     wp.atomic_add(tr_out, j, wp.cross(lj * n, ft))
                     wp.atomic_add(rr_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
                     wp.atomic_add(lr_out, j, wp.length(fc))
-                if probes.count > 0:
+                if any_probes != 0 and probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
                         wp.atomic_add(probes.moment_impulse, row * probes.count + pj, wp.outer(lj * n, fc) * dt)
@@ -194,103 +198,121 @@ one block an SM: benchmarks/kernel_resources.py).  Read at import, from DEM_WARP
 benchmark can time both (benchmarks/gpu_session.sh bounds); no effect on the CPU or on results."""
 
 
-@wp.kernel(launch_bounds=(256, FORCE_BLOCKS_PER_SM) if FORCE_BLOCKS_PER_SM > 0 else None)
-def force_kernel(
-    x: wp.array(dtype=wp.vec3),
-    x_comp: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    omega: wp.array(dtype=wp.vec3),
-    f_ext: wp.array(dtype=wp.vec3),
-    particles: Particles,
-    pairs: wp.array(dtype=PairParams),
-    material_count: int,
-    gravity: wp.vec3,
-    nbr: NeighborList,
-    walls: Walls,
-    wall_shear: wp.array(dtype=wp.vec3),
-    wall_mask: wp.array(dtype=int),
-    bonds: BondList,
-    use_bonds: int,
-    contact_bonded: int,
-    probes: Probes,
-    dt: float,
-    f_out: wp.array(dtype=wp.vec3),
-    t_out: wp.array(dtype=wp.vec3),
-    roll_out: wp.array(dtype=float),
-    load_out: wp.array(dtype=float),
-    fr_out: wp.array(dtype=wp.vec3),
-    tr_out: wp.array(dtype=wp.vec3),
-    rr_out: wp.array(dtype=float),
-    lr_out: wp.array(dtype=float),
-    half: int,
-    order: wp.array(dtype=int),
-    use_order: int,
-    slab: wp.array(dtype=int),
-    n_items: int,
-    offset: int,
-    chunk: int,
-    halt: wp.array(dtype=int),
-):
-    """Forces and torques on each particle.
+@functools.lru_cache(maxsize=None)
+def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool):
+    """The force kernel specialised for one configuration (each its own module, compiled on first use): the
+    neighbour list ``half`` (0 full, gather; 1 half, reactions by atomics; 2 the slab layout's half list in
+    slab order), ``split`` reactions beyond the launch's range into the reaction buffers (the threaded half
+    layout), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
+    contact skipped).  The code a configuration switches off is not compiled in: measured on the 25 000-particle
+    bench bed (this 2-core CPU, 2026-12-18), the probes', bond check's and reaction buffers' code, never run
+    there, cost the generic kernel ~9 % of its time (BENCHMARKS.md).  The launch's ``half``, ``use_order``,
+    ``contact_bonded`` and probe count must match (launch_forces picks the variant from them)."""
+    HALF, SPLIT, PROBES, CONTACT_BONDED = int(half), int(bool(split)), int(bool(probes)), int(not check_bonded)
+    if HALF not in (0, 1, 2) or (SPLIT and HALF != 1):
+        raise ValueError(f"force_kernel_for: half = {half}, split = {split}; half is 0, 1 or 2, split only with 1")
+    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED)
 
-    half = 0: the neighbour list is full and each particle gathers its own
-    forces (GPU: no atomics, deterministic).  half = 1: the list holds each
-    pair once (j > i) and the pair's reaction is added to j (the CPU, which
-    runs the threads one after another, so the sum is still deterministic);
-    the outputs must then be zeroed before the launch.  use_order = 1 (the
-    threaded slab layout, half = 2): work item t is particle order[t], every
-    reaction goes to the outputs, and the walls' and probes' sums to the row of
-    the particle's slab.
-    """
-    tid = wp.tid()
-    if halt[0] != 0:
-        return
-    n_end = n_items
-    if use_order != 0:
-        n_end = 2147483647
-    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
-        i = t
-        row = int(0)
-        if use_order != 0:
-            i = order[t]
-            row = slab[i]
-        xi = x[i]
-        vi = v[i]
-        wi = omega[i]
-        ri = particles.radius[i]
-        mi = particles.mass[i]
-        mat_i = particles.material[i]
-        f = mi * gravity + f_ext[i]
-        tq = wp.vec3(0.0)
-        roll = float(0.0)
-        probe = int(-1)
-        if probes.count > 0:
-            probe = probes.particle_probe[i]
-        sig = wp.mat33(0.0)
-        load = float(0.0)
 
-        # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
-        f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
-                                               material_count, nbr, bonds, contact_bonded, probes, probe, dt, f_out,
-                                               t_out, roll_out, load_out, half, n_end, fr_out, tr_out, rr_out,
-                                               lr_out, row, f, tq, roll, load, sig)
-        f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
-                                               wall_shear, wall_mask, probe, dt, row, f, tq, roll, load, sig)
-        if use_bonds != 0:
-            f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, f, tq, load, sig)
+def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int):
+    @wp.kernel(enable_backward=False, module="unique",
+               launch_bounds=(256, FORCE_BLOCKS_PER_SM) if FORCE_BLOCKS_PER_SM > 0 else None)
+    def force_kernel(
+        x: wp.array(dtype=wp.vec3),
+        x_comp: wp.array(dtype=wp.vec3),
+        v: wp.array(dtype=wp.vec3),
+        omega: wp.array(dtype=wp.vec3),
+        f_ext: wp.array(dtype=wp.vec3),
+        particles: Particles,
+        pairs: wp.array(dtype=PairParams),
+        material_count: int,
+        gravity: wp.vec3,
+        nbr: NeighborList,
+        walls: Walls,
+        wall_shear: wp.array(dtype=wp.vec3),
+        wall_mask: wp.array(dtype=int),
+        bonds: BondList,
+        use_bonds: int,
+        probes: Probes,
+        dt: float,
+        f_out: wp.array(dtype=wp.vec3),
+        t_out: wp.array(dtype=wp.vec3),
+        roll_out: wp.array(dtype=float),
+        load_out: wp.array(dtype=float),
+        fr_out: wp.array(dtype=wp.vec3),
+        tr_out: wp.array(dtype=wp.vec3),
+        rr_out: wp.array(dtype=float),
+        lr_out: wp.array(dtype=float),
+        order: wp.array(dtype=int),
+        slab: wp.array(dtype=int),
+        n_items: int,
+        offset: int,
+        chunk: int,
+        halt: wp.array(dtype=int),
+    ):
+        """Forces and torques on each particle.
 
-        if probe >= 0:
-            wp.atomic_add(probes.moment_impulse, row * probes.count + probe, sig * dt)
-        if half != 0:
-            wp.atomic_add(f_out, i, f)
-            wp.atomic_add(t_out, i, tq)
-            wp.atomic_add(roll_out, i, roll)
-            wp.atomic_add(load_out, i, load)
-        else:
-            f_out[i] = f
-            t_out[i] = tq
-            roll_out[i] = roll
-            load_out[i] = load
+        HALF = 0: the neighbour list is full and each particle gathers its own
+        forces (GPU: no atomics, deterministic).  HALF = 1: the list holds each
+        pair once (j > i) and the pair's reaction is added to j (the CPU, which
+        runs the threads one after another, so the sum is still deterministic);
+        the outputs must then be zeroed before the launch.  HALF = 2 (the
+        threaded slab layout): work item t is particle order[t], every reaction
+        goes to the outputs, and the walls' and probes' sums to the row of the
+        particle's slab.
+        """
+        tid = wp.tid()
+        if halt[0] != 0:
+            return
+        n_end = n_items
+        if wp.static(HALF) == 2:
+            n_end = 2147483647
+        for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+            i = t
+            row = int(0)
+            if wp.static(HALF) == 2:
+                i = order[t]
+                row = slab[i]
+            xi = x[i]
+            vi = v[i]
+            wi = omega[i]
+            ri = particles.radius[i]
+            mi = particles.mass[i]
+            mat_i = particles.material[i]
+            f = mi * gravity + f_ext[i]
+            tq = wp.vec3(0.0)
+            roll = float(0.0)
+            probe = int(-1)
+            if wp.static(PROBES) != 0 and probes.count > 0:
+                probe = probes.particle_probe[i]
+            sig = wp.mat33(0.0)
+            load = float(0.0)
+
+            # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
+            f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
+                                                   material_count, nbr, bonds, wp.static(CONTACT_BONDED), probes, probe,
+                                                   dt, f_out, t_out, roll_out, load_out, wp.static(HALF), n_end, fr_out,
+                                                   tr_out, rr_out, lr_out, row, wp.static(SPLIT), wp.static(PROBES), f,
+                                                   tq, roll, load, sig)
+            f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
+                                                   wall_shear, wall_mask, probe, dt, row, f, tq, roll, load, sig)
+            if use_bonds != 0:
+                f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, f, tq, load, sig)
+
+            if probe >= 0:
+                wp.atomic_add(probes.moment_impulse, row * probes.count + probe, sig * dt)
+            if wp.static(HALF) != 0:
+                wp.atomic_add(f_out, i, f)
+                wp.atomic_add(t_out, i, tq)
+                wp.atomic_add(roll_out, i, roll)
+                wp.atomic_add(load_out, i, load)
+            else:
+                f_out[i] = f
+                t_out[i] = tq
+                roll_out[i] = roll
+                load_out[i] = load
+
+    return force_kernel
 
 
 # --------------------------------------------------------------------------- integration
@@ -298,21 +320,25 @@ def force_kernel(
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
                   start=0, end=None, walls=None, react=None, order=None):
-    """force_kernel: contact, wall and (use_bonds) gathered bond forces on the particles [start, end) (default
+    """The force kernel (its variant for ``half``, react, the probes and contact_bonded: force_kernel_for): contact,
+    wall and (use_bonds) gathered bond forces on the particles [start, end) (default
     all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data); with the
     half list, reactions on particles >= end into ``react`` = (f, torque, rolling, load) buffers (default the
     state's own: a serial step has none beyond its end).  ``order`` (the slab layout): the particles
     order[start:end] instead, the walls' and probes' sums into the rows of their slabs (contacts.slab)."""
+    if (half == 2) != (order is not None) or (react is not None and half != 1):
+        raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'} and react "
+                         f"{'given' if react is not None else 'None'}; order goes with half = 2, react with half = 1")
+    kernel = force_kernel_for(half, react is not None, probes.count > 0, contact_bonded == 0)
     fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
-    launch(force_kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
+    launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
            particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
            gravity=wp.vec3(*model.gravity), nbr=contacts.list, walls=model.wall_data if walls is None else walls,
            wall_shear=contacts.wall_shear,
-           wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds, contact_bonded=contact_bonded,
+           wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds,
            probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
-           fr_out=fr, tr_out=tr, rr_out=rr, lr_out=lr, half=half, order=contacts.slab if order is None else order,
-           use_order=int(order is not None), slab=contacts.slab,
+           fr_out=fr, tr_out=tr, rr_out=rr, lr_out=lr, order=contacts.slab if order is None else order, slab=contacts.slab,
            n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
 
 
