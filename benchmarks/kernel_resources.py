@@ -91,14 +91,20 @@ def main(argv=None):
     import dem_warp.kernels.neighbors
     import dem_warp.kernels.probes
     import dem_warp.kernels.walls
-    mods = [dem_warp.kernels.forces, dem_warp.kernels.bonds, dem_warp.kernels.integrate, dem_warp.kernels.neighbors,
-            dem_warp.kernels.walls, dem_warp.kernels.probes, dem_warp.broadphase]
+    F = dem_warp.kernels.forces
+    # the force kernel's CUDA variants (full list; with and without probes and the bonded-pair check), each its
+    # own module (forces.force_kernel_for), then the modules of the other kernels
+    mods = [(f"forces[probes={int(p)},bond check={int(c)}]", F.force_kernel_for(0, False, p, c).module)
+            for p in (False, True) for c in (False, True)]
+    mods += [(m.__name__.split(".")[-1], m) for m in (F, dem_warp.kernels.bonds, dem_warp.kernels.integrate,
+                                                       dem_warp.kernels.neighbors, dem_warp.kernels.walls,
+                                                       dem_warp.kernels.probes, dem_warp.broadphase)]
     print(f"# CUDA kernels of dem_warp, sm_{a.arch} cubin (NVRTC, Warp {wp.config.version}), blocks of {a.block}")
     print("| module | kernel | registers | stack frame [B] | resident warps / SM (of 64) |")
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
-        for m in mods:
-            d = Path(tmp) / m.__name__
+        for k, (label, m) in enumerate(mods):
+            d = Path(tmp) / str(k)
             wp.compile_aot_module(m, arch=a.arch, use_ptx=False, module_dir=str(d))
             for cubin in sorted(d.glob("*.cubin")):
                 for name, r in sorted(cubin_resources(cubin).items()):
@@ -107,7 +113,7 @@ def main(argv=None):
                     regs = r["registers"]
                     short = name.split("_cuda_kernel")[0].rsplit("_", 1)[0]
                     warps = resident_warps(regs, a.block)
-                    print(f"| {m.__name__.split('.')[-1]} | {short} | {regs} | {r.get('frame', '?')} | {warps} |")
+                    print(f"| {label} | {short} | {regs} | {r.get('frame', '?')} | {warps} |")
 
 
 if __name__ == "__main__":

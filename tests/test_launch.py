@@ -45,3 +45,48 @@ def test_force_kernel_launch_bounds_follow_the_environment():
     env = dict(__import__("os").environ, DEM_WARP_FORCE_BLOCKS="two")
     bad = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert bad.returncode != 0 and "DEM_WARP_FORCE_BLOCKS" in bad.stderr
+
+
+def test_force_kernel_variants_and_their_contract():
+    """force_kernel_for makes one kernel per configuration, the same object when asked again; a split of the
+    reactions only goes with the half list; launch_forces refuses a list layout its arguments contradict."""
+    a = K.force_kernel_for(1, False, False, True)
+    assert K.force_kernel_for(1, False, False, True) is a
+    assert K.force_kernel_for(1, False, True, True) is not a and K.force_kernel_for(2, False, False, True) is not a
+    with pytest.raises(ValueError, match="split only with 1"):
+        K.force_kernel_for(2, True, False, False)
+    with pytest.raises(ValueError, match="half is 0, 1 or 2"):
+        K.force_kernel_for(3, False, False, False)
+    with pytest.raises(ValueError, match="order goes with half = 2"):
+        K.launch_forces(None, None, None, None, None, dt=1e-5, use_bonds=0, contact_bonded=1, half=2, chunk=1,
+                        halt=None, dim=1)
+
+
+def test_probes_change_no_particle_bit(device):
+    """Probes only read: the same bed with and without two probes (the force kernel's variants with and without
+    the probe sums, bonds and walls in both) gives every particle's x, v, omega and force bit for bit over 200
+    steps, while the probes did sum moments."""
+    import dem_warp as dw
+    from dem_warp import geometry
+    from helpers import builder
+    R = 0.004
+    out = []
+    for with_probes in (False, True):
+        b = builder({"s": (2600.0, 1.0e7, 0.3)}, {("s", "s"): (0.4, 0.4, 0.1)}, gravity=(0.0, 0.0, -9.81))
+        g = np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(6), indexing="ij"), -1).reshape(-1, 3)
+        x = g * (2.0 * R * 0.9995) + R + np.random.default_rng(3).uniform(0, 0.05 * R, g.shape)
+        b.add_particles(x, R, "s")
+        for name, (v, t) in geometry.open_box_plates([0, 0, 0], [0.05, 0.05, 0.1]).items():
+            b.add_wall(dw.Wall(name, v, t, "s"))
+        model = b.finalize(device)
+        probes = K.make_probes([[0.02, 0.02, 0.01]], 0.01, model.particle_count, device) if with_probes else None
+        solver = dw.Solver(model, dt=2e-5, probes=probes)
+        state = model.state()
+        c = solver.contacts(state)
+        bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
+        solver.advance(state, c, bonds, 200)
+        out.append([a.numpy() for a in (state.x, state.v, state.omega, state.f)])
+        if with_probes:
+            assert np.abs(probes.moment_impulse.numpy()).max() > 0
+    for a, b_ in zip(*out):
+        np.testing.assert_array_equal(a, b_)
