@@ -19,10 +19,18 @@ stretched past a slab's width) runs after both phases, alone.  The walls'
 and probes' sums go to one row per slab, added in slab order after the
 phases.
 
+A slab's forces are complete once it and the slab below it have run: after
+odd slab s, slabs s and s + 1.  So, when there are no far bonds, the thread
+that ran the odd slabs s_a .. s_b in phase 1 then integrates the slabs up to
+s_b + 1 (from where the thread before it stopped; thread 0 from slab 0): no
+other thread reads those particles in phase 1 (work on slab t reads only
+slabs t and t + 1), so the integration needs no stage of its own.
+
     s = schedule(slab, bond_pairs, threads, rows)
     s.particles, s.bonds                # work orders (indices), phase 0 then phase 1 (then the far bonds)
     s.ranges[phase][t]                  # ((p_lo, p_hi), (b_lo, b_hi)): thread t's slice of both orders
     s.far                               # (b_lo, b_hi): the far bonds' slice of s.bonds
+    s.by_slab, s.integrate[t]           # particles in slab order; thread t's slice of it to integrate in phase 1
     writes(s, entries, bond_pairs)      # the particles each thread writes in each phase (tests)
 """
 from __future__ import annotations
@@ -46,6 +54,11 @@ class Schedule:
     """(b_lo, b_hi): the far bonds (ends more than one slab apart), run alone after both phases."""
     slab_count: int
     """Slabs in use (rows of the walls' and probes' sums) [-]."""
+    by_slab: np.ndarray
+    """Particle indices in slab order (each slab's in index order), shape [N]."""
+    integrate: list
+    """integrate[thread] = (lo, hi): the slice of ``by_slab`` that thread integrates after its phase-1 slabs
+    (contiguous, in thread order, covering every particle; see the module's docstring)."""
 
 
 def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows: np.ndarray | None = None) -> Schedule:
@@ -94,7 +107,21 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows
         p_at += len(p)
         b_at += len(b)
     bonds = np.concatenate(bparts + [far]).astype(np.int32)
-    return Schedule(np.concatenate(parts).astype(np.int32), bonds, ranges, (b_at, b_at + len(far)), n_slab)
+    # integration after phase 1: thread t the slabs [e_{t-1}, e_t), e_t = its last odd slab + 2 (capped)
+    ends, e = [], 0
+    p1 = np.concatenate(parts)[ranges[0][-1][0][1]:] if threads else np.zeros(0, np.int64)  # phase 1's order
+    base = ranges[1][0][0][0] if threads else 0
+    for t in range(threads):
+        (plo, phi), _ = ranges[1][t]
+        if phi > plo:
+            e = min(int(slab[p1[phi - 1 - base]]) + 2, n_slab)
+        ends.append(e)
+    if threads:
+        ends[-1] = n_slab
+    cut = np.searchsorted(pslab, np.array([0] + ends), side="left")
+    integrate = [(int(cut[t]), int(cut[t + 1])) for t in range(threads)]
+    return Schedule(np.concatenate(parts).astype(np.int32), bonds, ranges, (b_at, b_at + len(far)), n_slab,
+                    porder.astype(np.int32), integrate)
 
 
 def writes(s: Schedule, pairs: np.ndarray, bond_pairs: np.ndarray | None) -> list:

@@ -304,7 +304,8 @@ class Solver:
                            contacts.list.count.numpy())
             d = self.model.device
             self._slab = (sch, wp.array(sch.particles, dtype=int, device=d),
-                          wp.array(sch.bonds if len(sch.bonds) else np.zeros(1, np.int32), dtype=int, device=d))
+                          wp.array(sch.bonds if len(sch.bonds) else np.zeros(1, np.int32), dtype=int, device=d),
+                          wp.array(sch.by_slab, dtype=int, device=d))
             self._slab_sums(sch.slab_count)
             self._slab_key = key
         return self._slab
@@ -320,7 +321,7 @@ class Solver:
         changes: a build (a new schedule, the list swapped), the state, bonds, probes, halt flag, dt, damping,
         skins, the contact-while-bonded switch.  The recorded arguments are the ones the eager launches would
         pack, so the step's bits are the same; the cache holds the objects of its key, so no id is reused."""
-        sch, porder, border = self._slab_schedule(contacts, b)
+        sch, porder, border, sorder = self._slab_schedule(contacts, b)
         key = (self._slab_key, id(state), id(b), b.count, id(self.probes), id(halt), self.dt, self.damping,
                self.contact_while_bonded, contacts.skin, contacts.wall_skin, id(self._slab_walls),
                id(self._slab_probes), self.threads)
@@ -359,13 +360,22 @@ class Solver:
                                slab=contacts.slab)
         plan["far"] = cmds
         n, T = m.particle_count, self.threads
-        cut = np.linspace(0, n, T + 1).astype(int)
         plan["integrate"] = []
-        for k in range(T):
-            with K.recording() as cmds:
-                K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
-                                   dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]), end=int(cut[k + 1]))
-            plan["integrate"].append(cmds)
+        if bhi > blo:  # far bonds run after phase 1: the integration is a stage of its own, by index ranges
+            cut = np.linspace(0, n, T + 1).astype(int)
+            for k in range(T):
+                with K.recording() as cmds:
+                    K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
+                                       halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
+                                       end=int(cut[k + 1]))
+                plan["integrate"].append(cmds)
+        else:  # each thread integrates the slabs its phase-1 work completed, at the end of that work (slabs)
+            for k, (lo, hi) in enumerate(sch.integrate):
+                with K.recording() as cmds:
+                    if hi > lo:
+                        K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
+                                           halt=halt, dim=self._dim(hi - lo), start=lo, end=hi, order=sorder)
+                plan["work"][1][k] = plan["work"][1][k] + cmds
         with K.recording() as cmds:
             if m.free_walls:
                 K.launch_wall_free(state, m, dt=self.dt, halt=halt)
@@ -413,7 +423,8 @@ class Solver:
             else:
                 dst[...] = src.sum(0)
         integrate = plan["integrate"]
-        self._fan_out(lambda k: run(integrate[k]), T)
+        if integrate:  # (else it ran in phase 1)
+            self._fan_out(lambda k: run(integrate[k]), T)
         run(plan["post"])
 
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):

@@ -12,10 +12,11 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True):
+def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, far_bond=False):
     """A jittered lattice over an oscillating floor in a box, bonds in the lowest layer, two probes; runs
     ``steps`` steps (several neighbour-list rebuilds; each of ``changes``, f(solver), at equal intervals
-    between) and returns the state and the readings.  ``reuse``: the slab layout's Solver.reuse_launches."""
+    between) and returns the state and the readings.  ``reuse``: the slab layout's Solver.reuse_launches;
+    ``far_bond``: one more bond, corner to corner of the lattice (ends many slabs apart)."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
                 gravity=(0.0, 0.0, -9.81))
     g = np.stack(np.meshgrid(np.arange(6), np.arange(6), np.arange(8), indexing="ij"), -1).reshape(-1, 3)
@@ -39,7 +40,10 @@ def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True):
     c = solver.contacts(state)
     bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
     keep = np.isin(bonds.pairs, np.nonzero(g[:, 2] == 0)[0]).all(1)
-    bonds = dw.Bonds(model, bonds.pairs[keep], bonds.params)
+    pairs = bonds.pairs[keep]
+    if far_bond:
+        pairs = np.vstack([pairs, [[0, len(g) - 1]]])
+    bonds = dw.Bonds(model, pairs, bonds.params)
     r0 = c.rebuild_count
     changes = list(changes)
     cut = np.linspace(0, steps, len(changes) + 2).astype(int)
@@ -48,6 +52,9 @@ def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True):
             changes[k - 1](solver)
         solver.advance(state, c, bonds, int(cut[k + 1] - cut[k]))
     wd = model.wall_data
+    if layout == "slab" and threads:
+        sch, plan = solver._slab_plan(state, c, bonds, solver._no_halt)
+        assert (sch.far[1] > sch.far[0]) == far_bond and bool(plan["integrate"]) == far_bond
     return {"x": state.x.numpy(), "v": state.v.numpy(), "w": state.omega.numpy(), "f": state.f.numpy(),
             "t": state.time.numpy(), "wall_force": wd.force.numpy(), "wall_impulse": wd.impulse.numpy(),
             "face_impulse": wd.face_impulse.numpy(), "probe": probes.moment_impulse.numpy(),
@@ -67,6 +74,42 @@ def test_any_thread_count_gives_the_same_bits(layout):
         out = scene(threads, layout=layout)
         for k in ref:
             np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
+
+
+def test_slab_step_with_a_far_bond_gives_the_same_bits_on_any_thread_count():
+    """A bond whose ends lie many slabs apart runs alone after both phases, so the slab step then integrates in
+    a stage of its own (by index ranges) instead of at the end of phase 1: 1, 2 and 3 threads still agree to
+    the bit over 300 steps."""
+    assert np.abs(scene(1, layout="slab", far_bond=True, steps=3)["bond_fn"][-1]) > 0  # the far bond acts
+    ref = scene(1, layout="slab", far_bond=True)
+    for threads in (2, 3):
+        out = scene(threads, layout="slab", far_bond=True)
+        for k in ref:
+            np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
+
+
+def test_slab_integration_follows_completed_slabs():
+    """The slab schedule's integration ranges (phase 1, dem_warp.slabs): contiguous in slab order, in thread
+    order, covering every particle once; and every slab u thread t integrates is complete and read by no
+    other thread in phase 1 -- u itself (when odd) and u - 1 (when u is even and above 0) are among t's
+    phase-1 slabs.  Random beds of 1 to 30 slabs on 1 to 5 threads, weighted by random rows."""
+    from dem_warp.slabs import schedule
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        n_slab, threads = int(rng.integers(1, 31)), int(rng.integers(1, 6))
+        slab = rng.integers(0, n_slab, int(rng.integers(n_slab, 40 * n_slab)))
+        slab[:n_slab] = np.arange(n_slab)  # every slab in use
+        s = schedule(slab, None, threads, rng.integers(0, 9, len(slab)))
+        assert s.integrate[0][0] == 0 and s.integrate[-1][1] == len(slab)
+        assert all(a[1] == b[0] for a, b in zip(s.integrate, s.integrate[1:]))
+        np.testing.assert_array_equal(np.sort(s.by_slab), np.arange(len(slab)))
+        assert np.all(np.diff(slab[s.by_slab]) >= 0)
+        for t, (lo, hi) in enumerate(s.integrate):
+            (plo, phi), _ = s.ranges[1][t]
+            mine = set(slab[s.particles[plo:phi]].tolist())
+            for u in set(slab[s.by_slab[lo:hi]].tolist()):
+                need = u if u % 2 else u - 1
+                assert need < 0 or need in mine, (n_slab, threads, t, u, sorted(mine))
 
 
 def test_threaded_particles_equal_the_serial_full_list_step():

@@ -40,12 +40,15 @@ def integrate_kernel(
     x_ref: wp.array(dtype=wp.vec3),
     half_skin_sq: float,
     rebuild: wp.array(dtype=int),
+    order: wp.array(dtype=int),
+    use_order: int,
     n_items: int,
     offset: int,
     chunk: int,
     halt: wp.array(dtype=int),
 ):
-    """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt.
+    """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt; work item t is particle t, or with
+    use_order particle order[t] (the slab layout's integration of its completed slabs, dem_warp.slabs).
 
     Position and velocity are float32 with Kahan-compensated updates: at
     x ~ 1 m one float32 ulp is 6e-8 m, larger than v dt of a particle moving
@@ -58,7 +61,10 @@ def integrate_kernel(
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        i = t
+        if use_order != 0:
+            i = order[t]
         im = particles.inv_mass[i]
         vi = v[i]
         if im > 0.0:
@@ -104,13 +110,14 @@ def integrate_kernel(
             rebuild[0] = 1
 
 
-def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim, start=0, end=None):
-    """integrate_kernel: one symplectic Euler step of the particles [start, end) (default all); flags a
-    rebuild past half the skin."""
+def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim, start=0, end=None, order=None):
+    """integrate_kernel: one symplectic Euler step of the particles [start, end) (default all), or of
+    order[start:end]; flags a rebuild past half the skin."""
     launch(integrate_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, x_comp=state.x_comp,
            v_comp=state.v_comp, f=state.f, tq=state.torque, roll=state.rolling, particles=model.particles,
            damping=damping, dt=dt, x_ref=contacts.x_ref, half_skin_sq=(0.5 * contacts.skin) ** 2,
-           rebuild=contacts.rebuild_flag, n_items=model.particle_count if end is None else end, offset=start,
+           rebuild=contacts.rebuild_flag, order=contacts.slab if order is None else order,
+           use_order=int(order is not None), n_items=model.particle_count if end is None else end, offset=start,
            chunk=chunk, halt=halt)
 
 
