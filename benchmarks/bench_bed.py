@@ -4,7 +4,10 @@ A simple-cubic bed of touching soil particles (radius 4 mm, 0.1 % overlap,
 about 6 contacts each -- the coordination of a settled bed) in a box of five
 wall plates, under gravity, with Hertz-Mindlin + history + rolling friction;
 with --bonds, the study's parallel bonds on every touching pair (~6 per
-particle).  Prints one table row per configuration.
+particle).  The step is the one a run takes between snapshots: no sums of
+the particles' contact loads (Solver.contact_load = False; --contact-load:
+with them, as every step before 2026-12-18).  Prints one table row per
+configuration.
 
     python benchmarks/bench_bed.py --device cpu --n 25000
     python benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 400
@@ -23,6 +26,8 @@ import dem_warp as dw
 from dem_warp import geometry
 
 R = 0.004
+CONTACT_LOAD = False
+"""Solver.contact_load of the beds build() makes (--contact-load: True)."""
 
 
 def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice", layout="full"):
@@ -47,6 +52,7 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="la
     model = b.finalize(device)
     state = model.state()
     solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads, **({"layout": layout} if threads else {}))
+    solver.contact_load = CONTACT_LOAD
     if slot_major is not None:
         solver.slot_major = slot_major  # the study scene's step (below the bond stability bound)
     contacts = solver.contacts(state)
@@ -137,6 +143,8 @@ def main(argv=None):
                     help="neighbour list of the threaded step (Solver(layout=...)): full (gather), half (each pair "
                          "once, cross-slice reactions buffered) or slab (each pair once, coloured slabs); both: "
                          "full and half; all: the three")
+    ap.add_argument("--contact-load", action="store_true", help="sum the particles' contact loads every step "
+                                                                  "(Solver.contact_load; a run does so only for its snapshots)")
     ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
                     help="particle numbering: lattice (z fastest, spatially coherent) or random (the same bed, "
                          "numbered at random: what a bed that has moved looks like to the gathers)")
@@ -144,10 +152,13 @@ def main(argv=None):
                     help="alternate the default serial step and each --threads count (slab layout) block by block, "
                          "--repeat rounds, and print each one's speed over the serial step in the same round")
     a = ap.parse_args(argv)
+    global CONTACT_LOAD
+    CONTACT_LOAD = bool(a.contact_load)
     wp.init()
     dev = wp.get_device(a.device)
     name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}"
+          + f"  contact loads {'every step' if CONTACT_LOAD else 'off (a run between snapshots)'}"
           + ("  (* random particle order)" if a.order != "lattice" else ""))
     if a.paired:
         configs = [("serial (default)", None, None, "full")] + [(f"threads={t} (slab)", None, t, "slab")

@@ -102,6 +102,7 @@ class Run:
             # continue in the layout the checkpoint was stepped in, so that a resume stays bit-exact
             threads = "auto" if int(np.asarray(arrays.get("nbr_half", [1]))[0]) == 2 else None
         self.solver = Solver(model, dt=cfg.dt, probes=self.sampler.probes, threads=threads)
+        self.solver.contact_load = False  # state.load is read only by the snapshots: summed for their steps alone
         if cfg.soil.bonds is not None:
             self.solver.contact_while_bonded = bool(cfg.soil.bonds.contact_while_bonded)
         self.bond_params = scene_bond_params(cfg)
@@ -306,7 +307,16 @@ class Run:
                 if t_vib0 is None:
                     t_vib0, k_vib0, io0 = time.perf_counter(), k, self.t_io
                 n_block = next_event(k) - k
-                solver.advance(state, contacts, bonds, n_block)
+                t_end = (k + n_block - relax_steps) * dt
+                if any(rec["snap_done"][i] == 0 and t_end >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
+                    # a snapshot after this block: its last step sums the contact loads (snap_load)
+                    if n_block > 1:
+                        solver.advance(state, contacts, bonds, n_block - 1)
+                    solver.contact_load = True
+                    solver.advance(state, contacts, bonds, 1)
+                    solver.contact_load = False
+                else:
+                    solver.advance(state, contacts, bonds, n_block)
                 k = state.step_count
                 acc_t += n_block * dt
                 t_vib = (k - relax_steps) * dt

@@ -197,6 +197,10 @@ class Solver:
         self.contact_while_bonded = True
         """Hertz-Mindlin acts between overlapping bonded particles too (the study's model); False: only
         once their bond has broken (the pair's tangential history then starts from zero)."""
+        self.contact_load = True
+        """Each step sums every particle's contact load, state.load (the magnitudes of its contact and bond
+        forces [N]); False: the step skips that sum (state.load then reads 0) -- it changes no motion, and a
+        run (dem_warp.runner) turns it on only for the step before a snapshot, the one reader."""
         self.graph = True if graph is None else bool(graph)
         """advance() replays its steps as captured graphs of graph_unit steps (default on; on CUDA it
         removes the per-step host synchronisation, on the CPU the per-launch Python overhead)."""
@@ -319,12 +323,13 @@ class Solver:
     def _slab_plan(self, state: State, contacts: Contacts, b: Bonds, halt):
         """The slab step's launches, recorded (K.recording) and kept until anything they were recorded with
         changes: a build (a new schedule, the list swapped), the state, bonds, probes, halt flag, dt, damping,
-        skins, the contact-while-bonded switch.  The recorded arguments are the ones the eager launches would
-        pack, so the step's bits are the same; the cache holds the objects of its key, so no id is reused."""
+        skins, the contact-while-bonded and contact-load switches.  The recorded arguments are the ones the eager
+        launches would pack, so the step's bits are the same; the cache holds the objects of its key, so no id is
+        reused."""
         sch, porder, border, sorder = self._slab_schedule(contacts, b)
         key = (self._slab_key, id(state), id(b), b.count, id(self.probes), id(halt), self.dt, self.damping,
-               self.contact_while_bonded, contacts.skin, contacts.wall_skin, id(self._slab_walls),
-               id(self._slab_probes), self.threads)
+               self.contact_while_bonded, self.contact_load, contacts.skin, contacts.wall_skin,
+               id(self._slab_walls), id(self._slab_probes), self.threads)
         hit = self._plan
         if hit is not None and hit[0] == key and self.reuse_launches:
             return sch, hit[2]
@@ -344,18 +349,19 @@ class Solver:
                     if bhi > blo:
                         K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk,
                                        halt=halt, dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=t,
-                                       order=border, slab=contacts.slab)
+                                       order=border, slab=contacts.slab, contact_load=self.contact_load)
                     if phi > plo:
                         K.launch_forces(state, m, contacts, b, self._slab_probes, dt=self.dt, use_bonds=0,
                                         contact_bonded=contact_bonded, half=2, chunk=self.chunk, halt=halt,
                                         dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls,
-                                        order=porder)
+                                        order=porder, contact_load=self.contact_load)
                 per.append(cmds)
             plan["work"].append(per)
         blo, bhi = sch.far
         with K.recording() as cmds:
             if bhi > blo:  # bonds stretched across more than one slab: alone, after both phases
                 K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
+                               contact_load=self.contact_load,
                                dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=0, order=border,
                                slab=contacts.slab)
         plan["far"] = cmds
@@ -452,9 +458,10 @@ class Solver:
             bcut = np.linspace(0, b.count, S + 1).astype(int)
             run(lambda k: K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=0, chunk=self.chunk, halt=halt,
                                          dim=self._dim(bcut[k + 1] - bcut[k]), start=int(bcut[k]), end=int(bcut[k + 1]),
-                                         broken_slot=k))
+                                         broken_slot=k, contact_load=self.contact_load))
         react = self._react
         run(lambda k: K.launch_forces(state, m, contacts, b, self._slice_probes[k], dt=self.dt, use_bonds=int(b.count > 0),
+                                      contact_load=self.contact_load,
                                       contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half,
                                       chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
                                       end=int(cut[k + 1]), walls=self._slice_walls[k],
@@ -583,12 +590,16 @@ class Solver:
         if c.spare.capacity != c.list.capacity:
             c.spare = c.empty_list(c.list.capacity)
         key = (id(state), id(c), id(c.list), id(c.spare), id(b), b.count, id(self.probes), self.dt, self.damping,
-               c.skin, c.wall_skin, self.contact_while_bonded)
+               c.skin, c.wall_skin, self.contact_while_bonded, self.contact_load)
         hit = self._graphs.get(steps)
         if hit is not None and hit[0] == key:
             return hit[1]
         if len(self._graphs) > 32:
             self._graphs.clear()
+        # the step's force kernel is made per configuration, each its own module: load it before the capture
+        # (a module loaded inside a capture needs a CUDA 12.3+ driver)
+        K.force_kernel_for(self.half, False, self.probes.count > 0,
+                           not (self.contact_while_bonded or b.count == 0), self.contact_load).module.load(self.model.device)
         try:
             with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
                 for _ in range(steps):
@@ -616,10 +627,10 @@ class Solver:
             state.load.zero_()
         if b.count:
             K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=self.half, chunk=self.chunk, halt=halt,
-                           dim=self._dim(b.count))
+                           dim=self._dim(b.count), contact_load=self.contact_load)
         K.launch_forces(state, m, contacts, b, self.probes, dt=self.dt, use_bonds=int(b.count > 0 and not self.half),
                         contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half, chunk=self.chunk,
-                        halt=halt, dim=self._dim(n))
+                        halt=halt, dim=self._dim(n), contact_load=self.contact_load)
         K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
                            dim=self._dim(n))
         if m.free_walls:

@@ -163,3 +163,22 @@ def test_a_stop_during_the_sensor_relaxation_says_there_is_nothing_to_resume_fro
     with pytest.raises(KeyboardInterrupt):
         r.execute(resume=True)
     assert any("starting from the beginning" in m for m in msgs), msgs
+
+
+def test_contact_loads_summed_only_for_the_snapshots_change_no_bit(tiny_prepared, monkeypatch):
+    """A run sums the particles' contact loads (Solver.contact_load) only in the step before each snapshot:
+    the run file -- pressures, motion, snapshots and their particle_contact_force -- is bit for bit the one of
+    a run that sums them every step, and the snapshot loads are there (positive where particles touch)."""
+    import dem_warp.runner as R
+    tmp, cfg, _ = tiny_prepared
+    lazy = xr.open_dataset(Run(cfg, "cpu", out=tmp / "lazy.nc", progress=False, log=lambda m: None).execute())
+
+    class Always(R.Solver):  # contact_load stays on, whatever the run sets
+        contact_load = property(lambda self: True, lambda self, v: None)
+
+    monkeypatch.setattr(R, "Solver", Always)
+    every = xr.open_dataset(Run(cfg, "cpu", out=tmp / "every.nc", progress=False, log=lambda m: None).execute())
+    load = lazy.particle_contact_force.values
+    assert np.isfinite(load).all() and (load > 0).mean() > 0.5
+    for k in lazy.data_vars:
+        np.testing.assert_array_equal(lazy[k].values, every[k].values, err_msg=k)

@@ -12,11 +12,12 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, far_bond=False):
+def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, far_bond=False, load=False):
     """A jittered lattice over an oscillating floor in a box, bonds in the lowest layer, two probes; runs
     ``steps`` steps (several neighbour-list rebuilds; each of ``changes``, f(solver), at equal intervals
     between) and returns the state and the readings.  ``reuse``: the slab layout's Solver.reuse_launches;
-    ``far_bond``: one more bond, corner to corner of the lattice (ends many slabs apart)."""
+    ``far_bond``: one more bond, corner to corner of the lattice (ends many slabs apart); ``load``: state.load
+    among the results."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
                 gravity=(0.0, 0.0, -9.81))
     g = np.stack(np.meshgrid(np.arange(6), np.arange(6), np.arange(8), indexing="ij"), -1).reshape(-1, 3)
@@ -59,7 +60,7 @@ def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, 
             "t": state.time.numpy(), "wall_force": wd.force.numpy(), "wall_impulse": wd.impulse.numpy(),
             "face_impulse": wd.face_impulse.numpy(), "probe": probes.moment_impulse.numpy(),
             "bond_fn": bonds.data.fn.numpy(), "intact": bonds.intact(), "rebuilds": c.rebuild_count - r0,
-            "pairs": c.pairs()}
+            "pairs": c.pairs(), **({"load": state.load.numpy()} if load else {})}
 
 
 @pytest.mark.parametrize("layout", ["full", "half", "slab"])
@@ -470,3 +471,18 @@ def test_crew_runs_task_k_on_its_own_worker_every_stage_and_ends_its_workers():
             break
         time.sleep(0.01)
     assert threading.active_count() == before - 2
+
+
+@pytest.mark.parametrize("threads,layout", [(None, "full"), (2, "full"), (2, "half"), (2, "slab")])
+def test_contact_load_off_changes_no_motion_and_reads_zero(threads, layout):
+    """Solver.contact_load = False skips the contact-load sums: every other array of the 300-step scene (bonds,
+    walls, probes, rebuilds) bit for bit as with the sums, and state.load reads 0; on, it is the magnitudes
+    of each particle's contact and bond forces (positive for particles in contact)."""
+    def off(solver):
+        solver.contact_load = False
+    on = scene(threads, layout=layout, changes=[lambda s: None], load=True)
+    lazy = scene(threads, layout=layout, changes=[off], load=True)
+    for k in on:
+        if k != "load":
+            np.testing.assert_array_equal(np.asarray(lazy[k]), np.asarray(on[k]), err_msg=k)
+    assert (lazy["load"] == 0).all() and (on["load"] > 0).mean() > 0.5

@@ -82,7 +82,8 @@ def main(argv=None):
             ("dem_warp serial step / LIGGGHTS np=1", rate["serial"] / rate["lig1"]),
             ("dem_warp best on 2 cores / LIGGGHTS np=2", best2 / rate["lig2"])]
     print(f"# dem_warp vs LIGGGHTS, paired  {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC  "
-          f"{n} particles  {a.rounds} rounds  warp={wp.config.version}")
+          f"{n} particles  {a.rounds} rounds  warp={wp.config.version}  dem_warp's contact loads "
+          f"{'every step' if bench_bed.CONTACT_LOAD else 'off (as a run between snapshots)'}")
     print(f"{'code, configuration':<30} {'particle-steps/s, median (range)':>36}")
     names = {"lig1": "LIGGGHTS np=1", "lig2": "LIGGGHTS np=2", "serial": "dem_warp serial step (graphs)",
              "slab1": "dem_warp slab, 1 thread", "slab2": "dem_warp slab, 2 threads"}

@@ -20,6 +20,7 @@ def bond_kernel(
     f_out: wp.array(dtype=wp.vec3),
     t_out: wp.array(dtype=wp.vec3),
     load_out: wp.array(dtype=float),
+    want_load: int,
     probes: Probes,
     order: wp.array(dtype=int),
     use_order: int,
@@ -81,9 +82,10 @@ def bond_kernel(
                 wp.atomic_add(f_out, j, -f_i)
                 wp.atomic_add(t_out, i, t_i)
                 wp.atomic_add(t_out, j, t_j)
-                lf = wp.length(f_i)
-                wp.atomic_add(load_out, i, lf)
-                wp.atomic_add(load_out, j, lf)
+                if want_load != 0:
+                    lf = wp.length(f_i)
+                    wp.atomic_add(load_out, i, lf)
+                    wp.atomic_add(load_out, j, lf)
                 if probes.count > 0:
                     pi = probes.particle_probe[i]
                     if pi >= 0:
@@ -116,12 +118,13 @@ def bonded_pair(bonds: BondList, i: int, j: int):
 
 
 def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim, start=0, end=None, broken_slot=0,
-                 order=None, slab=None):
+                 order=None, slab=None, contact_load=True):
     """bond_kernel over the bonds [start, end) of ``bonds`` (Bonds; default all): forces into
     state.f/torque/load when ``direct``; a bond that breaks counts into bonds.data.broken_count[broken_slot].
-    ``order`` and ``slab`` (the slab layout): the bonds order[start:end], probe sums in the rows of the slabs."""
+    ``order`` and ``slab`` (the slab layout): the bonds order[start:end], probe sums in the rows of the slabs;
+    ``contact_load`` False: the bond forces' magnitudes not added to state.load."""
     launch(bond_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, radius=model.particles.radius,
            bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, f_out=state.f, t_out=state.torque,
-           load_out=state.load, probes=probes, order=bonds.data.i if order is None else order,
+           load_out=state.load, want_load=int(contact_load), probes=probes, order=bonds.data.i if order is None else order,
            use_order=int(order is not None), slab=bonds.data.i if slab is None else slab,
            n_items=bonds.count if end is None else end, offset=start, chunk=chunk, halt=halt, broken_slot=broken_slot)

@@ -22,14 +22,15 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                   t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
                   half: int, n_end: int, fr_out: wp.array(dtype=wp.vec3), tr_out: wp.array(dtype=wp.vec3),
                   rr_out: wp.array(dtype=float), lr_out: wp.array(dtype=float), row: int,
-                  split: int, any_probes: int,
+                  split: int, any_probes: int, want_load: int,
                   f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
     order as a single loop, so the bits do not change); with half != 0 the reactions go to j by atomics: into
     the outputs, or with ``split`` when j >= n_end into the reaction buffers *r_out (a threaded step's
     cross-slice sums); with ``any_probes`` a probe's share of j's moment into the probe sums' row ``row`` (a
-    slab's, in the slab layout; else 0).  The kernel passes half, contact_bonded, split and any_probes as
-    constants of its variant (force_kernel_for), so the compiler drops the code they switch off."""
+    slab's, in the slab layout; else 0); with ``want_load`` the contact force magnitudes into the loads.  The
+    kernel passes half, contact_bonded, split, any_probes and want_load as constants of its variant
+    (force_kernel_for), so the compiler drops the code they switch off."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -62,7 +63,8 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, nbr.shear[slot], dt, pp, r_star, m_star)
             nbr.shear[slot] = xi_t
             f += fc
-            load += wp.length(fc)
+            if want_load != 0:
+                load += wp.length(fc)
             tq += wp.cross(li * n, ft)
             roll += rolling_torque_magnitude(pp.mu_r, fp, li)
             if probe >= 0:
@@ -72,12 +74,14 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                     wp.atomic_add(f_out, j, -fc)
                     wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
                     wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
-                    wp.atomic_add(load_out, j, wp.length(fc))
+                    if want_load != 0:
+                        wp.atomic_add(load_out, j, wp.length(fc))
                 else:  # beyond it (a threaded step's later slice): this slice's reaction buffers
                     wp.atomic_add(fr_out, j, -fc)
                     wp.atomic_add(tr_out, j, wp.cross(lj * n, ft))
                     wp.atomic_add(rr_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
-                    wp.atomic_add(lr_out, j, wp.length(fc))
+                    if want_load != 0:
+                        wp.atomic_add(lr_out, j, wp.length(fc))
                 if any_probes != 0 and probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
@@ -92,7 +96,8 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
 def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int,
                   x_comp: wp.array(dtype=wp.vec3), pairs: wp.array(dtype=PairParams), material_count: int, walls: Walls,
                   wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int, dt: float,
-                  row: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
+                  row: int, want_load: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float,
+                  sig_in: wp.mat33):
     """Particle i's contacts with the walls (one per wall: the closest point of its mesh, the overlap in
     float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls'
     sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0)."""
@@ -131,7 +136,8 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                     fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
                     wall_shear[hslot] = xi_t
                     f += fc
-                    load += wp.length(fc)
+                    if want_load != 0:
+                        load += wp.length(fc)
                     tq += wp.cross(dist * n, ft)
                     roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
                     if probe >= 0:
@@ -154,7 +160,7 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
 
 @wp.func
 def bond_forces(i: int, xi: wp.vec3, ri: float, x: wp.array(dtype=wp.vec3), particles: Particles, bonds: BondList,
-                probe: int, f_in: wp.vec3, tq_in: wp.vec3, load_in: float, sig_in: wp.mat33):
+                probe: int, want_load: int, f_in: wp.vec3, tq_in: wp.vec3, load_in: float, sig_in: wp.mat33):
     """Particle i's share of its intact bonds' forces and torques (gathered through the CSR index), added to
     the sums passed in."""
     f = f_in
@@ -166,7 +172,8 @@ def bond_forces(i: int, xi: wp.vec3, ri: float, x: wp.array(dtype=wp.vec3), part
         b = code / 2
         if bonds.active[b] != 0:
             fb = bonds.force_i[b]
-            load += wp.length(fb)
+            if want_load != 0:
+                load += wp.length(fb)
             if code % 2 == 0:
                 f += fb
                 tq += bonds.torque_i[b]
@@ -199,22 +206,24 @@ benchmark can time both (benchmarks/gpu_session.sh bounds); no effect on the CPU
 
 
 @functools.lru_cache(maxsize=None)
-def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool):
+def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, load: bool = True):
     """The force kernel specialised for one configuration (each its own module, compiled on first use): the
     neighbour list ``half`` (0 full, gather; 1 half, reactions by atomics; 2 the slab layout's half list in
     slab order), ``split`` reactions beyond the launch's range into the reaction buffers (the threaded half
     layout), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
-    contact skipped).  The code a configuration switches off is not compiled in: measured on the 25 000-particle
+    contact skipped), and whether it sums each particle's contact ``load`` (state.load; 0 without).  The code a
+    configuration switches off is not compiled in: measured on the 25 000-particle
     bench bed (this 2-core CPU, 2026-12-18), the probes', bond check's and reaction buffers' code, never run
     there, cost the generic kernel ~9 % of its time (BENCHMARKS.md).  The launch's ``half``, ``use_order``,
     ``contact_bonded`` and probe count must match (launch_forces picks the variant from them)."""
     HALF, SPLIT, PROBES, CONTACT_BONDED = int(half), int(bool(split)), int(bool(probes)), int(not check_bonded)
+    LOAD = int(bool(load))
     if HALF not in (0, 1, 2) or (SPLIT and HALF != 1):
         raise ValueError(f"force_kernel_for: half = {half}, split = {split}; half is 0, 1 or 2, split only with 1")
-    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED)
+    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED, LOAD)
 
 
-def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int):
+def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, LOAD: int):
     @wp.kernel(enable_backward=False, module="unique",
                launch_bounds=(256, FORCE_BLOCKS_PER_SM) if FORCE_BLOCKS_PER_SM > 0 else None)
     def force_kernel(
@@ -292,12 +301,13 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int):
             f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
                                                    material_count, nbr, bonds, wp.static(CONTACT_BONDED), probes, probe,
                                                    dt, f_out, t_out, roll_out, load_out, wp.static(HALF), n_end, fr_out,
-                                                   tr_out, rr_out, lr_out, row, wp.static(SPLIT), wp.static(PROBES), f,
-                                                   tq, roll, load, sig)
+                                                   tr_out, rr_out, lr_out, row, wp.static(SPLIT), wp.static(PROBES),
+                                                   wp.static(LOAD), f, tq, roll, load, sig)
             f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
-                                                   wall_shear, wall_mask, probe, dt, row, f, tq, roll, load, sig)
+                                                   wall_shear, wall_mask, probe, dt, row, wp.static(LOAD), f, tq, roll,
+                                                   load, sig)
             if use_bonds != 0:
-                f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, f, tq, load, sig)
+                f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, wp.static(LOAD), f, tq, load, sig)
 
             if probe >= 0:
                 wp.atomic_add(probes.moment_impulse, row * probes.count + probe, sig * dt)
@@ -305,7 +315,8 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int):
                 wp.atomic_add(f_out, i, f)
                 wp.atomic_add(t_out, i, tq)
                 wp.atomic_add(roll_out, i, roll)
-                wp.atomic_add(load_out, i, load)
+                if wp.static(LOAD) != 0:
+                    wp.atomic_add(load_out, i, load)
             else:
                 f_out[i] = f
                 t_out[i] = tq
@@ -319,17 +330,19 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int):
 
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
-                  start=0, end=None, walls=None, react=None, order=None):
+                  start=0, end=None, walls=None, react=None, order=None, contact_load=True):
     """The force kernel (its variant for ``half``, react, the probes and contact_bonded: force_kernel_for): contact,
     wall and (use_bonds) gathered bond forces on the particles [start, end) (default
     all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data); with the
     half list, reactions on particles >= end into ``react`` = (f, torque, rolling, load) buffers (default the
     state's own: a serial step has none beyond its end).  ``order`` (the slab layout): the particles
-    order[start:end] instead, the walls' and probes' sums into the rows of their slabs (contacts.slab)."""
+    order[start:end] instead, the walls' and probes' sums into the rows of their slabs (contacts.slab).
+    ``contact_load`` False: no contact loads summed (state.load's entries stay as they were: the half
+    layouts zero them before, the full list writes 0)."""
     if (half == 2) != (order is not None) or (react is not None and half != 1):
         raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'} and react "
                          f"{'given' if react is not None else 'None'}; order goes with half = 2, react with half = 1")
-    kernel = force_kernel_for(half, react is not None, probes.count > 0, contact_bonded == 0)
+    kernel = force_kernel_for(half, react is not None, probes.count > 0, contact_bonded == 0, contact_load)
     fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
     launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
