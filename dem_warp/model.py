@@ -335,7 +335,8 @@ class State:
         self.rolling = wp.zeros(n, dtype=float, device=d)
         """Summed rolling-friction torque magnitude of the last step [N m], shape [N]."""
         self.load = wp.zeros(n, dtype=float, device=d)
-        """Sum of the magnitudes of the particle's contact and bond forces, last step [N], shape [N]."""
+        """Sum of the magnitudes of the particle's contact and bond forces, last step [N], shape [N]; 0 after a
+        step with Solver.contact_load off (a run sums it only for its snapshots)."""
         self.f_ext = wp.zeros(n, dtype=wp.vec3, device=d)
         """External force applied every step (user load) [N], shape [N]."""
         self.time = wp.zeros(1, dtype=wp.float64, device=d)
