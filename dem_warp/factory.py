@@ -44,6 +44,13 @@ from .solver import Bonds, Solver
 from .stopping import StopRequest
 
 
+def _solver(model, dt: float, threads) -> Solver:
+    """The preparation's solver: no contact-load sums (state.load), which nothing reads while preparing."""
+    solver = Solver(model, dt=dt, threads=threads)
+    solver.contact_load = False
+    return solver
+
+
 def prepared_path(cfg: SceneConfig) -> Path:
     """Where the 0-moment state of ``cfg``'s depth (and sensor distance, when the sensor settles with the bed)
     lives (output.prepared_dir, relative to the working directory)."""
@@ -202,7 +209,7 @@ def _fill_in_layers(cfg: SceneConfig, device, rng, progress, log, threads=None):
                                                    n_layers, steps_total, save, stop)
         # lifted off: the last layer rests unloaded, as the bench's bed does before the test
         model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare)
-        solver = Solver(model, dt=cfg.settle_dt, threads=threads)
+        solver = _solver(model, cfg.settle_dt, threads)
         state = model.state()
         contacts = solver.contacts(state)
         steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
@@ -243,7 +250,7 @@ def _layers(cfg, device, rng, progress, log, threads, x, radius, v, first, n_lay
         pv, pt = geometry.plate([0.5 * L[0], 0.5 * L[1], top + 0.5 * rmax], [0.5 * L[0], 0, 0], [0, 0.5 * L[1], 0])
         plate = Wall("compaction_plate", pv, pt, cfg.board.material)
         model = build_model(cfg, x, radius, device, velocity=v, sensor=cfg.sensor_in_prepare, extra_walls=[plate])
-        solver = Solver(model, dt=cfg.settle_dt, threads=threads)
+        solver = _solver(model, cfg.settle_dt, threads)
         state = model.state()
         contacts = solver.contacts(state)
         steps, v_rms = settle(model, solver, state, contacts, pc.settle_time / n_layers, pc.velocity_threshold,
@@ -407,7 +414,7 @@ def _settle_stage(cfg: SceneConfig, device, stage: Path, progress, log, threads=
             arrays, done = resumed
             x, radius, vel = (np.asarray(arrays[k], np.float64) for k in ("x", "radius", "v"))
         model = build_model(cfg, x, radius, device, velocity=vel, sensor=cfg.sensor_in_prepare)
-        solver = Solver(model, dt=cfg.settle_dt, threads=threads)
+        solver = _solver(model, cfg.settle_dt, threads)
         if resumed is None:
             state = model.state()
             contacts = solver.contacts(state)
@@ -472,7 +479,7 @@ def prepare(cfg: SceneConfig, device=None, *, out: Path | None = None, progress=
         log(f"prepare: using the relaxed bed of {donor} ({len(xk)} particles; the same bed up to the bonds, "
             "relaxation skipped): forming this scene's bonds on it")
         model = build_model(cfg, xk, rk, device, velocity=np.zeros_like(xk), sensor=cfg.sensor_in_prepare)
-        solver = Solver(model, dt=cfg.dt, threads=threads)
+        solver = _solver(model, cfg.dt, threads)
         state = checkpoint.restore_state(model, arrays)
         contacts = checkpoint.restore_contacts(solver, arrays)
     else:
@@ -533,7 +540,7 @@ def _relax_stage(cfg: SceneConfig, device, progress, log, threads):
         perm = spatial_order(xk, 2.0 * float(rk.max()), cfg.prepare.order)
         xk, rk, vk = xk[perm], rk[perm], vk[perm]
     model = build_model(cfg, xk, rk, device, velocity=vk, sensor=cfg.sensor_in_prepare)
-    solver = Solver(model, dt=cfg.dt, threads=threads)
+    solver = _solver(model, cfg.dt, threads)
     state = model.state()
     contacts = solver.contacts(state)
     settle(model, solver, state, contacts, cfg.prepare.relax_time, 0.0, progress=progress, desc="relax")

@@ -199,8 +199,9 @@ class Solver:
         once their bond has broken (the pair's tangential history then starts from zero)."""
         self.contact_load = True
         """Each step sums every particle's contact load, state.load (the magnitudes of its contact and bond
-        forces [N]); False: the step skips that sum (state.load then reads 0) -- it changes no motion, and a
-        run (dem_warp.runner) turns it on only for the step before a snapshot, the one reader."""
+        forces [N]); False: the step skips that sum (state.load then reads 0) -- it changes no motion; a run
+        (dem_warp.runner) turns it on only for the step before a snapshot, the one reader, and the
+        preparation (dem_warp.factory) leaves it off."""
         self.graph = True if graph is None else bool(graph)
         """advance() replays its steps as captured graphs of graph_unit steps (default on; on CUDA it
         removes the per-step host synchronisation, on the CPU the per-launch Python overhead)."""
