@@ -107,21 +107,17 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows
         p_at += len(p)
         b_at += len(b)
     bonds = np.concatenate(bparts + [far]).astype(np.int32)
+    particles = np.concatenate(parts).astype(np.int32)
     # integration after phase 1: thread t the slabs [e_{t-1}, e_t), e_t = its last odd slab + 2 (capped)
     ends, e = [], 0
-    p1 = np.concatenate(parts)[ranges[0][-1][0][1]:] if threads else np.zeros(0, np.int64)  # phase 1's order
-    base = ranges[1][0][0][0] if threads else 0
-    for t in range(threads):
-        (plo, phi), _ = ranges[1][t]
+    for (plo, phi), _ in ranges[1]:
         if phi > plo:
-            e = min(int(slab[p1[phi - 1 - base]]) + 2, n_slab)
+            e = min(int(slab[particles[phi - 1]]) + 2, n_slab)
         ends.append(e)
-    if threads:
-        ends[-1] = n_slab
+    ends[-1:] = [n_slab] if ends else []
     cut = np.searchsorted(pslab, np.array([0] + ends), side="left")
     integrate = [(int(cut[t]), int(cut[t + 1])) for t in range(threads)]
-    return Schedule(np.concatenate(parts).astype(np.int32), bonds, ranges, (b_at, b_at + len(far)), n_slab,
-                    porder.astype(np.int32), integrate)
+    return Schedule(particles, bonds, ranges, (b_at, b_at + len(far)), n_slab, porder.astype(np.int32), integrate)
 
 
 def writes(s: Schedule, pairs: np.ndarray, bond_pairs: np.ndarray | None) -> list:

@@ -200,9 +200,10 @@ def _force_blocks() -> int:
 
 FORCE_BLOCKS_PER_SM = _force_blocks()
 """CUDA: the force kernel's minimum resident blocks of 256 per SM asked of the compiler (__launch_bounds__
-(256, N): it budgets registers, spilling if need be); 0, the compiler's choice (158 registers on sm_90,
-one block an SM: benchmarks/kernel_resources.py).  Read at import, from DEM_WARP_FORCE_BLOCKS, so that a
-benchmark can time both (benchmarks/gpu_session.sh bounds); no effect on the CPU or on results."""
+(256, N): it budgets registers, spilling if need be); 0, the compiler's choice (the generic kernel
+158 registers on sm_90, one block an SM; its variants 112-154: benchmarks/kernel_resources.py).  Read at
+import, from DEM_WARP_FORCE_BLOCKS, so that a benchmark can time both (benchmarks/gpu_session.sh bounds); no
+effect on the CPU or on results."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -212,10 +213,9 @@ def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, l
     slab order), ``split`` reactions beyond the launch's range into the reaction buffers (the threaded half
     layout), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
     contact skipped), and whether it sums each particle's contact ``load`` (state.load; 0 without).  The code a
-    configuration switches off is not compiled in: measured on the 25 000-particle
-    bench bed (this 2-core CPU, 2026-12-18), the probes', bond check's and reaction buffers' code, never run
-    there, cost the generic kernel ~9 % of its time (BENCHMARKS.md).  The launch's ``half``, ``use_order``,
-    ``contact_bonded`` and probe count must match (launch_forces picks the variant from them)."""
+    configuration switches off is not compiled in: measured on the 25 000-particle bench bed (this 2-core CPU,
+    2026-12-18), the probes', bond check's and reaction buffers' code, never run there, cost the generic kernel
+    ~5-9 % of its time (BENCHMARKS.md).  force_variant picks the variant of a launch's arguments."""
     HALF, SPLIT, PROBES, CONTACT_BONDED = int(half), int(bool(split)), int(bool(probes)), int(not check_bonded)
     LOAD = int(bool(load))
     if HALF not in (0, 1, 2) or (SPLIT and HALF != 1):
@@ -329,6 +329,12 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
 # --------------------------------------------------------------------------- integration
 
 
+def force_variant(half: int, probes, contact_bonded: int, react: bool = False, contact_load: bool = True):
+    """The force kernel a launch with these arguments runs (force_kernel_for): launch_forces', and the one
+    Solver loads before a CUDA graph capture."""
+    return force_kernel_for(half, react, probes.count > 0, contact_bonded == 0, contact_load)
+
+
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
                   start=0, end=None, walls=None, react=None, order=None, contact_load=True):
     """The force kernel (its variant for ``half``, react, the probes and contact_bonded: force_kernel_for): contact,
@@ -342,7 +348,7 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
     if (half == 2) != (order is not None) or (react is not None and half != 1):
         raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'} and react "
                          f"{'given' if react is not None else 'None'}; order goes with half = 2, react with half = 1")
-    kernel = force_kernel_for(half, react is not None, probes.count > 0, contact_bonded == 0, contact_load)
+    kernel = force_variant(half, probes, contact_bonded, react is not None, contact_load)
     fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
     launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
