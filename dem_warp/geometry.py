@@ -92,6 +92,32 @@ def open_box_plates(lo, hi):
     }
 
 
+def parallelogram(vertices, triangles, rtol=1e-6):
+    """The corner and edge vectors (c, u, v) [m] when the mesh is one flat parallelogram of two triangles
+    (a :func:`plate`, or the same read from STL): the triangles share a diagonal a-b, their other corners c
+    and d satisfy a + b = c + d to ``rtol`` of the largest edge, and the area is not zero; then the face is
+    {c + s u + t v : 0 <= s, t <= 1} with u = a - c, v = b - c.  Else None.  Vertices as given (the model passes
+    its float32 mesh points, so the parallelogram is the mesh's own)."""
+    v = np.asarray(vertices, dtype=np.float64)
+    t = np.asarray(triangles)
+    if t.shape != (2, 3):
+        return None
+    t0, t1 = [[tuple(v[k]) for k in tri] for tri in t]
+    shared = [p for p in t0 if p in t1]
+    if len(set(shared)) != 2 or len(set(t0)) != 3 or len(set(t1)) != 3:
+        return None
+    a, b = (np.array(p) for p in shared)
+    c = np.array([p for p in t0 if p not in shared][0])
+    d = np.array([p for p in t1 if p not in shared][0])
+    u, w = a - c, b - c
+    size = max(np.linalg.norm(u), np.linalg.norm(w), np.linalg.norm(a - b))
+    if size == 0.0 or np.linalg.norm(np.cross(u, w)) <= rtol * size * size:
+        return None
+    if np.linalg.norm(a + b - c - d) > rtol * size:
+        return None
+    return c, u, w
+
+
 # --------------------------------------------------------------------------- STL
 
 

@@ -221,6 +221,11 @@ class Model:
             sn.append(s / np.linalg.norm(s) if np.linalg.norm(s) > 0 else s)
         wd.sense_normal = arr(sn, wp.vec3, np.zeros(3))
         m1 = max(nw, 1)
+        self._plates = np.zeros((m1, 4, 3))
+        self._plate_flag = np.zeros(m1, dtype=np.int32)
+        wd.plate = wp.zeros(m1, dtype=int, device=d)
+        for name in ("plate_origin", "plate_du", "plate_dv", "plate_normal"):
+            setattr(wd, name, wp.zeros(m1, dtype=wp.vec3d, device=d))
         wd.offset = wp.zeros(m1, dtype=wp.vec3, device=d)
         wd.velocity = wp.zeros(m1, dtype=wp.vec3, device=d)
         wd.force = wp.zeros(m1, dtype=wp.vec3, device=d)
@@ -228,6 +233,9 @@ class Model:
         wd.impulse = wp.zeros(m1, dtype=wp.vec3, device=d)
         wd.face_impulse = wp.zeros(m1, dtype=float, device=d)
         self.wall_data = wd
+        for k, w in enumerate(self.walls):
+            self._set_plate(k, w.vertices, w.triangles, upload=False)
+        self._upload_plates()
 
         # pair table: every material pair that can meet must be defined
         pa = builder.materials.pair_arrays(normal_force=builder.normal_force)
@@ -270,6 +278,30 @@ class Model:
         mesh = self._meshes[index]
         mesh.points.assign(wp.array(np.asarray(vertices, np.float32), dtype=wp.vec3, device=self.device))
         mesh.refit()
+        self._set_plate(index, vertices, self.walls[index].triangles)
+
+    def _set_plate(self, index, vertices, triangles, upload=True):
+        """Wall ``index``'s parallelogram fields of wall_data (Walls.plate*), from its float32 mesh points:
+        the same face as the mesh's triangles (geometry.parallelogram), or plate = 0."""
+        from .geometry import parallelogram
+        quad = parallelogram(np.asarray(vertices, np.float32).astype(np.float64), triangles)
+        self._plate_flag[index] = quad is not None
+        if quad is not None:
+            c, u, v = quad
+            n = np.cross(u, v)
+            n /= np.linalg.norm(n)
+            du, dv = np.cross(v, n), np.cross(n, u)
+            self._plates[index] = [c, du / np.dot(u, du), dv / np.dot(v, dv), n]
+        else:
+            self._plates[index] = 0.0
+        if upload:
+            self._upload_plates()
+
+    def _upload_plates(self):
+        wd = self.wall_data
+        wd.plate.assign(self._plate_flag)
+        for k, name in enumerate(("plate_origin", "plate_du", "plate_dv", "plate_normal")):
+            getattr(wd, name).assign(wp.array(self._plates[:, k], dtype=wp.vec3d, device=self.device))
 
     def particles_inside_walls(self, x) -> dict:
         """Ids of the particles whose centres x [m], shape [N, 3], lie inside a closed wall.

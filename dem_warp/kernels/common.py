@@ -67,6 +67,18 @@ class Walls:
     count: int
     mesh: wp.array(dtype=wp.uint64)
     """wp.Mesh ids, shape [W]."""
+    plate: wp.array(dtype=int)
+    """1 where the wall's mesh is one flat parallelogram (geometry.parallelogram): a contact whose foot lies
+    on the face then takes the face's plane directly, the mesh query only off it; 0 else; shape [W]."""
+    plate_origin: wp.array(dtype=wp.vec3d)
+    """The parallelogram's corner c in the wall's mesh frame [m], shape [W] (zero where plate is 0)."""
+    plate_du: wp.array(dtype=wp.vec3d)
+    """Dual edge vector [1/m]: s = (p - c) . du is the face coordinate of p along u (0 to 1 on the face),
+    shape [W]."""
+    plate_dv: wp.array(dtype=wp.vec3d)
+    """Dual edge vector [1/m]: t = (p - c) . dv, the face coordinate along v, shape [W]."""
+    plate_normal: wp.array(dtype=wp.vec3d)
+    """Unit normal u x v / |u x v| of the parallelogram [-], shape [W]."""
     material: wp.array(dtype=int)
     """Material id, shape [W]."""
     motion: wp.array(dtype=int)

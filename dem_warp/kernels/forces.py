@@ -98,8 +98,8 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                   wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int, dt: float,
                   row: int, want_load: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float,
                   sig_in: wp.mat33):
-    """Particle i's contacts with the walls (one per wall: the closest point of its mesh, the overlap in
-    float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls'
+    """Particle i's contacts with the walls (one per wall: the closest point of its mesh -- of a flat
+    parallelogram's face by its plane, else by the BVH query --, the overlap in float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls'
     sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0)."""
     f = f_in
     tq = tq_in
@@ -109,20 +109,39 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
     bits = wall_mask[i]
     for w in range(walls.count):
         hslot = i * walls.count + w
-        p_local = xi - walls.offset[w]
         touching = int(0)
         if (bits >> w) & 1 != 0:
-            # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
-            # ulp); the distance to it in float64 from the compensated position x - x_comp, so the overlap's
-            # error is relative to the particle, not to the coordinates (a 10 um sphere on a plate at
-            # z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
-            q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
-            if q.result:
-                mesh = wp.mesh_get(walls.mesh[w])
-                p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
-                c64 = closest_point_triangle64(p64, wp.vec3d(mesh.points[mesh.indices[3 * q.face]]),
-                                               wp.vec3d(mesh.points[mesh.indices[3 * q.face + 1]]),
-                                               wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
+            # the particle's centre in the wall's mesh frame, in float64 from the compensated position x - x_comp,
+            # so the overlap's error is relative to the particle, not to the coordinates (a 10 um sphere on a
+            # plate at z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
+            p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
+            found = int(0)
+            c64 = p64
+            if walls.plate[w] != 0:
+                # a flat parallelogram: the foot of the perpendicular, when it lies on the face, is the closest
+                # point (c + s u + t v with s, t in [0, 1]); off the face the mesh query below finds the edge or
+                # corner
+                q64 = p64 - walls.plate_origin[w]
+                s = wp.dot(q64, walls.plate_du[w])
+                t = wp.dot(q64, walls.plate_dv[w])
+                one = wp.float64(1.0)
+                zero = wp.float64(0.0)
+                if s >= zero and s <= one and t >= zero and t <= one:
+                    nrm = walls.plate_normal[w]
+                    c64 = p64 - nrm * wp.dot(q64, nrm)
+                    found = 1
+            if found == 0:
+                # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
+                # ulp), the closest point on it in float64
+                p_local = xi - walls.offset[w]
+                q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
+                if q.result:
+                    mesh = wp.mesh_get(walls.mesh[w])
+                    c64 = closest_point_triangle64(p64, wp.vec3d(mesh.points[mesh.indices[3 * q.face]]),
+                                                   wp.vec3d(mesh.points[mesh.indices[3 * q.face + 1]]),
+                                                   wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
+                    found = 1
+            if found != 0:
                 d64 = c64 - p64
                 dist64 = wp.length(d64)
                 c = wp.vec3(c64)
