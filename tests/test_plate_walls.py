@@ -126,3 +126,25 @@ def test_moving_a_plates_vertices_moves_its_face(device):
     model.set_wall_vertices(0, verts - [0.0, 0.0, d])
     f1 = forces_after_steps(model, steps=1)[0][0, 2]
     assert f1 == pytest.approx(f0 * ((delta0 - d) / delta0) ** 1.5, rel=1e-4)
+
+
+def test_plate_face_finds_the_mesh_querys_wall_candidates(device):
+    """The rebuild's wall masks (which walls lie within radius + margin of a particle) are the same by a plate's
+    plane as by the BVH query, for particles over the face and beyond its edges, on either side and at
+    distances from touching to well out of reach."""
+    center, u, v = skewed_plate()
+    n = np.cross(u, v) / np.linalg.norm(np.cross(u, v))
+    rng = np.random.default_rng(5)
+    s, t = rng.uniform(-1.3, 1.3, (2, 3000))
+    h = rng.uniform(-6.0, 6.0, 3000) * R  # the margin is skin / 2 + wall_skin = 2.2 R
+    pos = center + s[:, None] * u + t[:, None] * v + h[:, None] * n
+    masks = []
+    for plate in (True, False):
+        model = plate_scene(device, pos, np.zeros_like(pos))
+        if not plate:
+            model.wall_data.plate.zero_()
+        state = model.state()
+        solver = dw.Solver(model, dt=0.05 * model.rayleigh_time_step())
+        masks.append(solver.contacts(state).wall_mask.numpy().copy())
+    assert 100 < masks[0].sum() < len(pos) - 100, "candidates and non-candidates both present"
+    np.testing.assert_array_equal(masks[0], masks[1])

@@ -9,7 +9,7 @@ from ..laws.normal import PairParams
 from ..laws.rolling import rolling_torque_magnitude
 from .bonds import bonded_pair
 from .common import BondList, NeighborList, Particles, Probes, Walls, launch, nbr_slot
-from .walls import closest_point_triangle64
+from .walls import closest_point_triangle64, plate_foot
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -115,21 +115,9 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             # so the overlap's error is relative to the particle, not to the coordinates (a 10 um sphere on a
             # plate at z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
             p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
-            found = int(0)
-            c64 = p64
-            if walls.plate[w] != 0:
-                # a flat parallelogram: the foot of the perpendicular, when it lies on the face, is the closest
-                # point (c + s u + t v with s, t in [0, 1]); off the face the mesh query below finds the edge or
-                # corner
-                q64 = p64 - walls.plate_origin[w]
-                s = wp.dot(q64, walls.plate_du[w])
-                t = wp.dot(q64, walls.plate_dv[w])
-                one = wp.float64(1.0)
-                zero = wp.float64(0.0)
-                if s >= zero and s <= one and t >= zero and t <= one:
-                    nrm = walls.plate_normal[w]
-                    c64 = p64 - nrm * wp.dot(q64, nrm)
-                    found = 1
+            # a plate's face under the particle: the closest point is the foot on its plane; else (another
+            # mesh, a plate's edge or corner) the mesh query's
+            found, c64 = plate_foot(walls, w, p64)
             if found == 0:
                 # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
                 # ulp), the closest point on it in float64

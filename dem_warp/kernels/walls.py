@@ -1,4 +1,5 @@
-"""Walls: prescribed kinematics, which walls a particle may touch, the float64 closest point on a triangle."""
+"""Walls: prescribed kinematics, which walls a particle may touch, the float64 closest point on a triangle or
+a plate's face."""
 import warp as wp
 
 from .common import MOTION_FREE, MOTION_SINE, MOTION_VELOCITY, Walls, launch
@@ -54,6 +55,25 @@ def wall_free_kernel(time: wp.array(dtype=wp.float64), walls: Walls, gravity: wp
     walls.offset[w] = walls.offset[w] + dt * vel
 
 
+@wp.func
+def plate_foot(walls: Walls, w: int, p64: wp.vec3d):
+    """Whether the foot of the perpendicular from p64 (wall w's mesh frame, float64) lies on wall w's face when
+    it is a flat parallelogram (walls.plate[w]; c + s u + t v, s = (p - c) . du and t = (p - c) . dv in [0, 1]),
+    and that foot, the face's closest point to p64, p64 - ((p64 - c) . n) n; (0, p64) for any other wall or
+    a foot off the face (an edge or corner is then the closest point: the mesh query's)."""
+    if walls.plate[w] == 0:
+        return int(0), p64
+    q64 = p64 - walls.plate_origin[w]
+    s = wp.dot(q64, walls.plate_du[w])
+    t = wp.dot(q64, walls.plate_dv[w])
+    one = wp.float64(1.0)
+    zero = wp.float64(0.0)
+    if s >= zero and s <= one and t >= zero and t <= one:
+        nrm = walls.plate_normal[w]
+        return int(1), p64 - nrm * wp.dot(q64, nrm)
+    return int(0), p64
+
+
 @wp.kernel
 def wall_mask_kernel(
     x: wp.array(dtype=wp.vec3),
@@ -71,8 +91,18 @@ def wall_mask_kernel(
     i = wp.tid() + start
     bits = int(0)
     for w in range(walls.count):
-        q = wp.mesh_query_point_no_sign(walls.mesh[w], x[i] - walls.offset[w], radius[i] + margin)
-        if q.result:
+        p_local = x[i] - walls.offset[w]
+        reach = radius[i] + margin
+        near = int(0)
+        on_face, c64 = plate_foot(walls, w, wp.vec3d(p_local))
+        if on_face != 0:  # a plate's face under the particle: its distance is the plane's
+            if wp.length(c64 - wp.vec3d(p_local)) < wp.float64(reach):
+                near = 1
+        else:
+            q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, reach)
+            if q.result:
+                near = 1
+        if near != 0:
             bits = bits | (1 << w)
         else:
             wall_shear[i * walls.count + w] = wp.vec3(0.0)
