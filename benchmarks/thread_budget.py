@@ -1,0 +1,128 @@
+"""Where the threaded slab step's time goes against one thread's (issue 17): its work divided by the threads,
+the imbalance of its stages, its Python and hand-offs, and what is left -- the threads slowing each other.
+
+On the bench bed (bench_bed.build, the same bed as benchmarks/liggghts/), in one process:
+
+1. the slab step on one thread and on ``--threads`` threads, alternated round by round: wall time and process
+   CPU time per step (medians of ``--rounds`` blocks of ``--steps``);
+2. its overhead: the same T-thread step with the halt flag raised, so that every kernel returns at once --
+   what is left is the step's Python, its launches and the crew's hand-offs;
+3. its imbalance: each thread's share of each stage (phase 0, phase 1 with its integration) replayed alone,
+   one after the other: a stage lasts as long as its slowest share, so sum over stages of (max - mean).
+
+Then T-thread step = one-thread step / T + imbalance + overhead + contention, the last the remainder: the
+time the threads lose to each other running at once (shared caches and memory; on this 2-core VM a
+compute-bound kernel gains 1.98x from the second core, a streaming one 1.31x: thread_overlap.py).
+
+    python benchmarks/thread_budget.py [--n 25000] [--threads 2] [--rounds 10] [--steps 200]
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_bed  # noqa: E402
+
+wp.config.quiet = True
+
+
+def block(solver, state, contacts, steps):
+    """(wall, process CPU) seconds of ``steps`` steps, one advance call."""
+    t, c = time.perf_counter(), time.process_time()
+    solver.advance(state, contacts, None, steps)
+    return time.perf_counter() - t, time.process_time() - c
+
+
+def stage_shares(solver, state, contacts, steps):
+    """Median seconds of each thread's share of each stage of the slab step, replayed alone, one after another
+    (the plan's recorded launches, as Solver._launch_step_slab runs them): shares[stage][thread]."""
+    b, halt = solver._no_bonds, solver._no_halt
+    times = []
+    for _ in range(steps):
+        sch, plan = solver._slab_plan(state, contacts, b, halt)
+        for c in plan["pre"]:
+            c.launch()
+        for a in solver._acc.values():
+            a.zero_()
+        for a in (state.f, state.torque, state.rolling, state.load):
+            a.zero_()
+        row = []
+        for phase in (0, 1):
+            per = []
+            for t in range(solver.threads):
+                t0 = time.perf_counter()
+                for c in plan["work"][phase][t]:
+                    c.launch()
+                per.append(time.perf_counter() - t0)
+            row.append(per)
+        for c in plan["far"]:
+            c.launch()
+        for dst, src, add in plan["sums"]:
+            if add:
+                dst += src.sum(0)
+            else:
+                dst[...] = src.sum(0)
+        for c in plan["integrate"]:
+            c.launch()
+        for c in plan["post"]:
+            c.launch()
+        times.append(row)
+    return np.median(np.array(times), axis=0)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=25000)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=200)
+    a = ap.parse_args(argv)
+    wp.init()
+    runs = {}
+    for label, threads in (("1", 1), ("T", a.threads)):
+        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads, "lattice", "slab")
+        solver.advance(state, contacts, None, 30)
+        solver.advance(state, contacts, None, a.steps)
+        runs[label] = (model, state, solver, contacts)
+    wall = {k: [] for k in runs}
+    cpu = {k: [] for k in runs}
+    for _ in range(a.rounds):
+        for k, (_m, state, solver, contacts) in runs.items():
+            w, c = block(solver, state, contacts, a.steps)
+            wall[k].append(w / a.steps)
+            cpu[k].append(c / a.steps)
+    model, state, solver, contacts = runs["T"]
+    shares = stage_shares(solver, state, contacts, min(a.steps, 100))
+    solver._no_halt.fill_(1)  # every kernel returns at once: the step's Python, launches and hand-offs alone
+    over = [block(solver, state, contacts, a.steps)[0] / a.steps for _ in range(5)]
+    solver._no_halt.fill_(0)
+    T = a.threads
+    w1, wT = float(np.median(wall["1"])), float(np.median(wall["T"]))
+    cT = float(np.median(cpu["T"]))
+    overhead = float(np.median(over))
+    imbalance = float(sum(s.max() - s.mean() for s in shares))
+    work = w1 / T
+    contention = wT - work - imbalance - overhead
+    now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    print(f"# the slab step's {T}-thread budget  {now}  {model.particle_count} particles  {a.rounds} rounds of "
+          f"{a.steps} steps  warp={wp.config.version}")
+    print(f"one thread {w1 * 1e3:.3f} ms a step; {T} threads {wT * 1e3:.3f} ms ({w1 / wT:.2f}x), process CPU "
+          f"{cT * 1e3:.3f} ms ({cT / wT:.2f} cores busy)")
+    print("| part of the T-thread step | ms a step | share |")
+    print("|---|---|---|")
+    for name, v in ((f"one thread's step / {T}", work), ("imbalance of the stages (sum of max - mean)", imbalance),
+                    ("Python, launches, hand-offs (halted step)", overhead),
+                    ("contention (the remainder: threads slowing each other)", contention)):
+        print(f"| {name} | {v * 1e3:.3f} | {v / wT:.0%} |")
+    print(f"stage shares alone [ms], phase x thread: {np.round(shares * 1e3, 3).tolist()}")
+
+
+if __name__ == "__main__":
+    main()
