@@ -20,6 +20,7 @@
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
 #         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
+# plates: the 1 M bench with a plate's contacts by its plane and by the BVH query (DEM_WARP_CUDA_PLATES=1 / 0), twice
 # order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
 #        needs the settled stage, which `design` leaves in prepared/)
 # Next session, in this order (docs/gpu.md): check2, design x3 (all 13 afresh: the rolling-friction fix), stab, sens, profile
@@ -130,6 +131,12 @@ case "${1:-all}" in
        for b in 0 2 3; do
          DEM_WARP_FORCE_BLOCKS=$b timeout "${BOUNDS_T:-100}" python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 \
            --steps 300 --repeat 3 --warmup 30 2>&1 | filt | sed "s/^/blocks=$b  /" | tee -a "$OUT/bounds_gpu.txt"
+       done ;;
+  plates)  # a plate's contacts by its plane (the CPU's default) against the BVH query (CUDA's default):
+           # 128-130 registers against 112-114 (benchmarks/kernel_resources.py); forces.CUDA_PLATES
+       for p in 0 1 0 1; do
+         DEM_WARP_CUDA_PLATES=$p timeout "${PLATES_T:-100}" python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 \
+           --steps 300 --repeat 3 --warmup 30 2>&1 | filt | sed "s/^/plates=$p  /" | tee -a "$OUT/plates_gpu.txt"
        done ;;
   order)  # particle numbering on the full-scale bed (prepare.order; BENCHMARKS.md 'Particle numbering')
        timeout "${ORDER_T:-240}" python3 benchmarks/bench_order.py --device cuda:0 --scene scenes/study.toml \

@@ -92,10 +92,12 @@ def main(argv=None):
     import dem_warp.kernels.probes
     import dem_warp.kernels.walls
     F = dem_warp.kernels.forces
-    # the force kernel's CUDA variants (full list; with and without probes and the bonded-pair check), each its
+    # the force kernel's CUDA variants (full list; with and without probes, the bonded-pair check and the plates'
+    # plane -- CUDA's default is without: forces.CUDA_PLATES), each its
     # own module (forces.force_kernel_for), then the modules of the other kernels
-    mods = [(f"forces[probes={int(p)},bond check={int(c)}]", F.force_kernel_for(0, False, p, c).module)
-            for p in (False, True) for c in (False, True)]
+    mods = [(f"forces[probes={int(p)},bond check={int(c)},plates={int(pl)}]",
+             F.force_kernel_for(0, False, p, c, plates=pl).module)
+            for pl in (False, True) for p in (False, True) for c in (False, True)]
     mods += [(m.__name__.split(".")[-1], m) for m in (F, dem_warp.kernels.bonds, dem_warp.kernels.integrate,
                                                        dem_warp.kernels.neighbors, dem_warp.kernels.walls,
                                                        dem_warp.kernels.probes, dem_warp.broadphase)]

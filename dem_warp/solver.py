@@ -600,7 +600,7 @@ class Solver:
         # the step's force kernel is made per configuration, each its own module: load it before the capture
         # (a module loaded inside a capture needs a CUDA 12.3+ driver)
         K.force_variant(self.half, self.probes, int(self.contact_while_bonded or b.count == 0),
-                        contact_load=self.contact_load).module.load(self.model.device)
+                        contact_load=self.contact_load, device=self.model.device).module.load(self.model.device)
         try:
             with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
                 for _ in range(steps):

@@ -62,6 +62,20 @@ def test_force_kernel_variants_and_their_contract():
                         halt=None, dim=1)
 
 
+def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_only_when_asked(monkeypatch):
+    """force_variant compiles a plate's plane into the CPU's force kernel; CUDA's leaves it out (its registers:
+    forces.CUDA_PLATES) unless DEM_WARP_CUDA_PLATES=1 asks for it."""
+    from dem_warp.kernels import forces as F
+    probes = K.Probes()
+    probes.count = 0
+    assert F.force_variant(1, probes, 1, device="cpu") is K.force_kernel_for(1, False, False, False, True, True)
+    assert F.force_variant(1, probes, 1, device="cpu") is not K.force_kernel_for(1, False, False, False, True, False)
+    if wp.is_cuda_available():
+        assert F.force_variant(0, probes, 1, device="cuda:0") is K.force_kernel_for(0, False, False, False, True, False)
+        monkeypatch.setattr(F, "CUDA_PLATES", True)
+        assert F.force_variant(0, probes, 1, device="cuda:0") is K.force_kernel_for(0, False, False, False, True, True)
+
+
 def test_probes_change_no_particle_bit(device):
     """Probes only read: the same bed with and without two probes (the force kernel's variants with and without
     the probe sums, bonds and walls in both) gives every particle's x, v, omega and force bit for bit over 200

@@ -14,6 +14,14 @@ RIGID = (7800.0, 7.0e10, 0.3, True)
 R = 0.01  # particle radius [m]
 
 
+@pytest.fixture(autouse=True)
+def plates_on_cuda_too(monkeypatch):
+    """The plane's path on every device under test (CUDA's force kernel leaves it out by default:
+    forces.CUDA_PLATES)."""
+    from dem_warp.kernels import forces
+    monkeypatch.setattr(forces, "CUDA_PLATES", True)
+
+
 def test_parallelogram_is_found_in_plates_and_not_in_other_meshes(tmp_path):
     """A plate (and each of an open bin's five) is one parallelogram c + s u + t v, s, t in [0, 1], whose
     corners are the mesh's; boxes, cylinders, a trapezoid and a lone triangle are not; an STL round trip

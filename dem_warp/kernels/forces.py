@@ -96,11 +96,12 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
 def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int,
                   x_comp: wp.array(dtype=wp.vec3), pairs: wp.array(dtype=PairParams), material_count: int, walls: Walls,
                   wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int, dt: float,
-                  row: int, want_load: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float,
-                  sig_in: wp.mat33):
+                  row: int, want_load: int, plates: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float,
+                  load_in: float, sig_in: wp.mat33):
     """Particle i's contacts with the walls (one per wall: the closest point of its mesh -- of a flat
     parallelogram's face by its plane, else by the BVH query --, the overlap in float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls'
-    sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0)."""
+    sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0).  ``plates`` 0 (a
+    constant of the kernel's variant): every contact by the BVH query, the plane's code not compiled in."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -117,7 +118,10 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
             # a plate's face under the particle: the closest point is the foot on its plane; else (another
             # mesh, a plate's edge or corner) the mesh query's
-            found, c64 = plate_foot(walls, w, p64)
+            found = int(0)
+            c64 = p64
+            if plates != 0:
+                found, c64 = plate_foot(walls, w, p64)
             if found == 0:
                 # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
                 # ulp), the closest point on it in float64
@@ -214,23 +218,24 @@ effect on the CPU or on results."""
 
 
 @functools.lru_cache(maxsize=None)
-def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, load: bool = True):
+def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, load: bool = True, plates: bool = True):
     """The force kernel specialised for one configuration (each its own module, compiled on first use): the
     neighbour list ``half`` (0 full, gather; 1 half, reactions by atomics; 2 the slab layout's half list in
     slab order), ``split`` reactions beyond the launch's range into the reaction buffers (the threaded half
     layout), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
-    contact skipped), and whether it sums each particle's contact ``load`` (state.load; 0 without).  The code a
+    contact skipped), whether it sums each particle's contact ``load`` (state.load; 0 without), and whether a
+    plate's contacts take its face's plane (``plates``; else every wall contact by the BVH query).  The code a
     configuration switches off is not compiled in: measured on the 25 000-particle bench bed (this 2-core CPU,
     2026-12-18), the probes', bond check's and reaction buffers' code, never run there, cost the generic kernel
     ~5-9 % of its time (BENCHMARKS.md).  force_variant picks the variant of a launch's arguments."""
     HALF, SPLIT, PROBES, CONTACT_BONDED = int(half), int(bool(split)), int(bool(probes)), int(not check_bonded)
-    LOAD = int(bool(load))
+    LOAD, PLATES = int(bool(load)), int(bool(plates))
     if HALF not in (0, 1, 2) or (SPLIT and HALF != 1):
         raise ValueError(f"force_kernel_for: half = {half}, split = {split}; half is 0, 1 or 2, split only with 1")
-    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED, LOAD)
+    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED, LOAD, PLATES)
 
 
-def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, LOAD: int):
+def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int):
     @wp.kernel(enable_backward=False, module="unique",
                launch_bounds=(256, FORCE_BLOCKS_PER_SM) if FORCE_BLOCKS_PER_SM > 0 else None)
     def force_kernel(
@@ -311,8 +316,8 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
                                                    tr_out, rr_out, lr_out, row, wp.static(SPLIT), wp.static(PROBES),
                                                    wp.static(LOAD), f, tq, roll, load, sig)
             f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
-                                                   wall_shear, wall_mask, probe, dt, row, wp.static(LOAD), f, tq, roll,
-                                                   load, sig)
+                                                   wall_shear, wall_mask, probe, dt, row, wp.static(LOAD),
+                                                   wp.static(PLATES), f, tq, roll, load, sig)
             if use_bonds != 0:
                 f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, wp.static(LOAD), f, tq, load, sig)
 
@@ -336,10 +341,29 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
 # --------------------------------------------------------------------------- integration
 
 
-def force_variant(half: int, probes, contact_bonded: int, react: bool = False, contact_load: bool = True):
-    """The force kernel a launch with these arguments runs (force_kernel_for): launch_forces', and the one
-    Solver loads before a CUDA graph capture."""
-    return force_kernel_for(half, react, probes.count > 0, contact_bonded == 0, contact_load)
+def _cuda_plates() -> bool:
+    text = os.environ.get("DEM_WARP_CUDA_PLATES", "0").strip() or "0"
+    if text not in ("0", "1"):
+        from ..errors import ConfigError
+        raise ConfigError("DEM_WARP_CUDA_PLATES", text, "0 (a plate's contacts by the BVH query on CUDA) or 1 (by its plane)")
+    return text == "1"
+
+
+CUDA_PLATES = _cuda_plates()
+"""Whether the CUDA force kernel takes a plate's contacts by its face's plane, as the CPU's does (read at
+import from DEM_WARP_CUDA_PLATES, default 0).  The plane's code raised the CUDA variants' registers from 112-114
+to 128-130 (sm_90, benchmarks/kernel_resources.py), halving one's resident warps, and has not been timed on a
+GPU: until it is (benchmarks/gpu_session.sh), CUDA keeps the BVH query.  Both give the same closest point to
+float64 rounding (tests/test_plate_walls.py)."""
+
+
+def force_variant(half: int, probes, contact_bonded: int, react: bool = False, contact_load: bool = True,
+                  device=None):
+    """The force kernel a launch with these arguments on ``device`` runs (force_kernel_for): launch_forces', and
+    the one Solver loads before a CUDA graph capture.  Plates by their plane on the CPU (and on CUDA with
+    CUDA_PLATES)."""
+    plates = CUDA_PLATES or device is None or wp.get_device(device).is_cpu
+    return force_kernel_for(half, react, probes.count > 0, contact_bonded == 0, contact_load, plates)
 
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
@@ -355,7 +379,7 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
     if (half == 2) != (order is not None) or (react is not None and half != 1):
         raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'} and react "
                          f"{'given' if react is not None else 'None'}; order goes with half = 2, react with half = 1")
-    kernel = force_variant(half, probes, contact_bonded, react is not None, contact_load)
+    kernel = force_variant(half, probes, contact_bonded, react is not None, contact_load, model.device)
     fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
     launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
