@@ -93,15 +93,101 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
 
 
 @wp.func
+def wall_contact_at(i: int, w: int, hslot: int, p64: wp.vec3d, c64: wp.vec3d, vi: wp.vec3, wi: wp.vec3, ri: float,
+                    mi: float, mat_i: int, pairs: wp.array(dtype=PairParams), material_count: int, walls: Walls,
+                    wall_shear: wp.array(dtype=wp.vec3), probe: int, dt: float, row: int, want_load: int,
+                    f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
+    """Particle i's contact with wall w whose closest point to the centre p64 is c64 (both the wall's mesh frame,
+    float64): the overlap in float64, the Hertz-Mindlin force added to the sums passed in, the reactions,
+    impulses and sensing-face impulses into the walls' sums, row ``row``; returns (touching, the sums)."""
+    f = f_in
+    tq = tq_in
+    roll = roll_in
+    load = load_in
+    sig = sig_in
+    touching = int(0)
+    d64 = c64 - p64
+    dist64 = wp.length(d64)
+    c = wp.vec3(c64)
+    dist = float(dist64)
+    delta = float(wp.float64(ri) - dist64)
+    if delta > 0.0 and dist > 0.0:
+        touching = 1
+        n = wp.vec3(d64 / dist64)
+        pp = pairs[mat_i * material_count + walls.material[w]]
+        v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
+        fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
+        wall_shear[hslot] = xi_t
+        f += fc
+        if want_load != 0:
+            load += wp.length(fc)
+        tq += wp.cross(dist * n, ft)
+        roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
+        if probe >= 0:
+            sig += wp.outer(dist * n, fc)
+        # reaction on the wall, torque about its (moving) frame origin
+        wr = row * walls.count + w
+        wp.atomic_add(walls.force, wr, -fc)
+        wp.atomic_add(walls.torque, wr, wp.cross(c, -fc))
+        wp.atomic_add(walls.impulse, wr, -fc * dt)
+        sn = walls.sense_normal[w]
+        if wp.length_sq(sn) > 0.0:
+            # contact on the sensing face: particle lies outside it along sn
+            if wp.dot(-n, sn) > 0.7071:
+                wp.atomic_add(walls.face_impulse, wr, wp.dot(fc, sn) * dt)
+    return touching, f, tq, roll, load, sig
+
+
+@wp.func
 def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int,
                   x_comp: wp.array(dtype=wp.vec3), pairs: wp.array(dtype=PairParams), material_count: int, walls: Walls,
                   wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int, dt: float,
-                  row: int, want_load: int, plates: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float,
-                  load_in: float, sig_in: wp.mat33):
-    """Particle i's contacts with the walls (one per wall: the closest point of its mesh -- of a flat
-    parallelogram's face by its plane, else by the BVH query --, the overlap in float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the walls'
-    sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0).  ``plates`` 0 (a
-    constant of the kernel's variant): every contact by the BVH query, the plane's code not compiled in."""
+                  row: int, want_load: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float,
+                  sig_in: wp.mat33):
+    """Particle i's contacts with the walls (one per wall: the closest point of its mesh by the BVH query, the
+    overlap in float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the
+    walls' sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0).  CUDA's
+    default (forces.CUDA_PLATES); wall_contacts_plates takes a plate's face by its plane."""
+    f = f_in
+    tq = tq_in
+    roll = roll_in
+    load = load_in
+    sig = sig_in
+    bits = wall_mask[i]
+    for w in range(walls.count):
+        hslot = i * walls.count + w
+        p_local = xi - walls.offset[w]
+        touching = int(0)
+        if (bits >> w) & 1 != 0:
+            # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
+            # ulp); the distance to it in float64 from the compensated position x - x_comp, so the overlap's
+            # error is relative to the particle, not to the coordinates (a 10 um sphere on a plate at
+            # z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
+            q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
+            if q.result:
+                mesh = wp.mesh_get(walls.mesh[w])
+                p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
+                c64 = closest_point_triangle64(p64, wp.vec3d(mesh.points[mesh.indices[3 * q.face]]),
+                                               wp.vec3d(mesh.points[mesh.indices[3 * q.face + 1]]),
+                                               wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
+                touching, f, tq, roll, load, sig = wall_contact_at(i, w, hslot, p64, c64, vi, wi, ri, mi, mat_i, pairs,
+                                                                   material_count, walls, wall_shear, probe, dt, row,
+                                                                   want_load, f, tq, roll, load, sig)
+            if touching == 0:  # a candidate not touching (the history of the others was zeroed at the build)
+                wall_shear[hslot] = wp.vec3(0.0)
+
+    return f, tq, roll, load, sig
+
+
+@wp.func
+def wall_contacts_plates(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int,
+                         x_comp: wp.array(dtype=wp.vec3), pairs: wp.array(dtype=PairParams), material_count: int,
+                         walls: Walls, wall_shear: wp.array(dtype=wp.vec3), wall_mask: wp.array(dtype=int), probe: int,
+                         dt: float, row: int, want_load: int, f_in: wp.vec3, tq_in: wp.vec3, roll_in: float,
+                         load_in: float, sig_in: wp.mat33):
+    """wall_contacts, a flat parallelogram's (a plate's) contact whose foot lies on its face by the face's plane
+    (kernels.walls.plate_foot), the BVH query only for other meshes and off a plate's face (its edges and
+    corners): the same closest point to float64 rounding.  The CPU's (forces.CUDA_PLATES)."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -112,19 +198,10 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
         hslot = i * walls.count + w
         touching = int(0)
         if (bits >> w) & 1 != 0:
-            # the particle's centre in the wall's mesh frame, in float64 from the compensated position x - x_comp,
-            # so the overlap's error is relative to the particle, not to the coordinates (a 10 um sphere on a
-            # plate at z = 0.3 m overlaps 2e-8 m, one float32 ulp of 0.3)
+            # the centre in the wall's mesh frame in float64, from the compensated position (as wall_contacts)
             p64 = wp.vec3d(xi) - wp.vec3d(x_comp[i]) - wp.vec3d(walls.offset[w])
-            # a plate's face under the particle: the closest point is the foot on its plane; else (another
-            # mesh, a plate's edge or corner) the mesh query's
-            found = int(0)
-            c64 = p64
-            if plates != 0:
-                found, c64 = plate_foot(walls, w, p64)
+            found, c64 = plate_foot(walls, w, p64)
             if found == 0:
-                # the face comes from the float32 query (with room: its distance is rounded to the coordinates'
-                # ulp), the closest point on it in float64
                 p_local = xi - walls.offset[w]
                 q = wp.mesh_query_point_no_sign(walls.mesh[w], p_local, ri + 4.0e-7 * (wp.abs(p_local[0]) + wp.abs(p_local[1]) + wp.abs(p_local[2])))
                 if q.result:
@@ -134,35 +211,9 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                                                    wp.vec3d(mesh.points[mesh.indices[3 * q.face + 2]]))
                     found = 1
             if found != 0:
-                d64 = c64 - p64
-                dist64 = wp.length(d64)
-                c = wp.vec3(c64)
-                dist = float(dist64)
-                delta = float(wp.float64(ri) - dist64)
-                if delta > 0.0 and dist > 0.0:
-                    touching = 1
-                    n = wp.vec3(d64 / dist64)
-                    pp = pairs[mat_i * material_count + walls.material[w]]
-                    v_rel = vi - walls.velocity[w] + wp.cross(wi * dist, n)
-                    fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, wall_shear[hslot], dt, pp, ri, mi)
-                    wall_shear[hslot] = xi_t
-                    f += fc
-                    if want_load != 0:
-                        load += wp.length(fc)
-                    tq += wp.cross(dist * n, ft)
-                    roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
-                    if probe >= 0:
-                        sig += wp.outer(dist * n, fc)
-                    # reaction on the wall, torque about its (moving) frame origin
-                    wr = row * walls.count + w
-                    wp.atomic_add(walls.force, wr, -fc)
-                    wp.atomic_add(walls.torque, wr, wp.cross(c, -fc))
-                    wp.atomic_add(walls.impulse, wr, -fc * dt)
-                    sn = walls.sense_normal[w]
-                    if wp.length_sq(sn) > 0.0:
-                        # contact on the sensing face: particle lies outside it along sn
-                        if wp.dot(-n, sn) > 0.7071:
-                            wp.atomic_add(walls.face_impulse, wr, wp.dot(fc, sn) * dt)
+                touching, f, tq, roll, load, sig = wall_contact_at(i, w, hslot, p64, c64, vi, wi, ri, mi, mat_i, pairs,
+                                                                   material_count, walls, wall_shear, probe, dt, row,
+                                                                   want_load, f, tq, roll, load, sig)
             if touching == 0:  # a candidate not touching (the history of the others was zeroed at the build)
                 wall_shear[hslot] = wp.vec3(0.0)
 
@@ -315,9 +366,14 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
                                                    dt, f_out, t_out, roll_out, load_out, wp.static(HALF), n_end, fr_out,
                                                    tr_out, rr_out, lr_out, row, wp.static(SPLIT), wp.static(PROBES),
                                                    wp.static(LOAD), f, tq, roll, load, sig)
-            f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count, walls,
-                                                   wall_shear, wall_mask, probe, dt, row, wp.static(LOAD),
-                                                   wp.static(PLATES), f, tq, roll, load, sig)
+            if wp.static(PLATES) != 0:
+                f, tq, roll, load, sig = wall_contacts_plates(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs,
+                                                              material_count, walls, wall_shear, wall_mask, probe, dt,
+                                                              row, wp.static(LOAD), f, tq, roll, load, sig)
+            else:
+                f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count,
+                                                       walls, wall_shear, wall_mask, probe, dt, row, wp.static(LOAD),
+                                                       f, tq, roll, load, sig)
             if use_bonds != 0:
                 f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, wp.static(LOAD), f, tq, load, sig)
 
@@ -351,9 +407,10 @@ def _cuda_plates() -> bool:
 
 CUDA_PLATES = _cuda_plates()
 """Whether the CUDA force kernel takes a plate's contacts by its face's plane, as the CPU's does (read at
-import from DEM_WARP_CUDA_PLATES, default 0).  The plane's code raised the CUDA variants' registers from 112-114
-to 128-130 (sm_90, benchmarks/kernel_resources.py), halving one's resident warps, and has not been timed on a
-GPU: until it is (benchmarks/gpu_session.sh), CUDA keeps the BVH query.  Both give the same closest point to
+import from DEM_WARP_CUDA_PLATES, default 0).  The plane's code takes the CUDA variants from 104-106 registers
+to 122-124 without probes, from 126-134 to 149-152 with them (sm_90, benchmarks/kernel_resources.py; the probe
+variant without the bond check from 16 resident warps an SM to 8), and has not been timed on a GPU: until it
+is (benchmarks/gpu_session.sh plates), CUDA keeps the BVH query.  Both give the same closest point to
 float64 rounding (tests/test_plate_walls.py)."""
 
 
