@@ -187,7 +187,9 @@ def wall_contacts_plates(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: floa
                          load_in: float, sig_in: wp.mat33):
     """wall_contacts, a flat parallelogram's (a plate's) contact whose foot lies on its face by the face's plane
     (kernels.walls.plate_foot), the BVH query only for other meshes and off a plate's face (its edges and
-    corners): the same closest point to float64 rounding.  The CPU's (forces.CUDA_PLATES)."""
+    corners): the same closest point to float64 rounding.  The CPU's (forces.CUDA_PLATES).  The query's lines
+    repeat wall_contacts' on purpose: shared as one function they cost CUDA's variants 4-9 registers
+    (benchmarks/kernel_resources.py, 2026-12-18)."""
     f = f_in
     tq = tq_in
     roll = roll_in
