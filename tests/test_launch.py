@@ -62,6 +62,25 @@ def test_force_kernel_variants_and_their_contract():
                         halt=None, dim=1)
 
 
+def test_cuda_plates_follow_the_environment():
+    """DEM_WARP_CUDA_PLATES=1 puts a plate's plane into CUDA's force kernel (benchmarks/gpu_session.sh plates);
+    unset or 0 leaves it out; another value is an error naming the variable (read at import: a fresh
+    interpreter each)."""
+    import os
+    import subprocess
+    import sys
+    code = "import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; print(F.CUDA_PLATES)"
+    for value, expected in (("1", "True"), ("0", "False"), (None, "False")):
+        env = {k: v for k, v in os.environ.items() if k != "DEM_WARP_CUDA_PLATES"}
+        if value is not None:
+            env["DEM_WARP_CUDA_PLATES"] = value
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+        assert out.stdout.strip().splitlines()[-1] == expected, (value, out.stdout)
+    bad = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, DEM_WARP_CUDA_PLATES="yes"),
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "DEM_WARP_CUDA_PLATES" in bad.stderr
+
+
 def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_only_when_asked(monkeypatch):
     """force_variant compiles a plate's plane into the CPU's force kernel; CUDA's leaves it out (its registers:
     forces.CUDA_PLATES) unless DEM_WARP_CUDA_PLATES=1 asks for it."""
