@@ -3,9 +3,9 @@ the imbalance of its stages, its Python and hand-offs, and what is left -- the t
 
 On the bench bed (bench_bed.build, the same bed as benchmarks/liggghts/), in one process:
 
-1. the slab step on one thread and on ``--threads`` threads, alternated round by round: wall time and process
-   CPU time per step (medians of ``--rounds`` blocks of ``--steps``);
-2. its overhead: the same T-thread step with the halt flag raised, so that every kernel returns at once --
+1. the serial step (graphs), the slab step on one thread and on ``--threads`` threads, alternated round by
+   round: wall time and process CPU time per step (medians of ``--rounds`` blocks of ``--steps``);
+2. its overhead: the same T-thread step (and the one-thread one) with the halt flag raised, so that every kernel returns at once --
    what is left is the step's Python, its launches and the crew's hand-offs;
 3. its imbalance: each thread's share of each stage (phase 0, phase 1 with its integration) replayed alone,
    one after the other: a stage lasts as long as its slowest share, so sum over stages of (max - mean).
@@ -86,8 +86,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
     wp.init()
     runs = {}
-    for label, threads in (("1", 1), ("T", a.threads)):
-        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads, "lattice", "slab")
+    for label, threads in (("serial", None), ("1", 1), ("T", a.threads)):
+        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads, "lattice",
+                                                            "slab" if threads else "full")
         solver.advance(state, contacts, None, 30)
         solver.advance(state, contacts, None, a.steps)
         runs[label] = (model, state, solver, contacts)
@@ -100,13 +101,19 @@ def main(argv=None):
             cpu[k].append(c / a.steps)
     model, state, solver, contacts = runs["T"]
     shares = stage_shares(solver, state, contacts, min(a.steps, 100))
-    solver._no_halt.fill_(1)  # every kernel returns at once: the step's Python, launches and hand-offs alone
-    over = [block(solver, state, contacts, a.steps)[0] / a.steps for _ in range(5)]
-    solver._no_halt.fill_(0)
+    def halted(label):
+        """Median seconds of a step of run ``label`` whose kernels all return at once (the halt flag up)."""
+        _m, st, sv, ct = runs[label]
+        sv._no_halt.fill_(1)  # every kernel returns at once: the step's Python, launches and hand-offs alone
+        out = float(np.median([block(sv, st, ct, a.steps)[0] / a.steps for _ in range(5)]))
+        sv._no_halt.fill_(0)
+        return out
+    over, over1 = halted("T"), halted("1")
     T = a.threads
+    ws = float(np.median(wall["serial"]))
     w1, wT = float(np.median(wall["1"])), float(np.median(wall["T"]))
     cT = float(np.median(cpu["T"]))
-    overhead = float(np.median(over))
+    overhead = over
     imbalance = float(sum(s.max() - s.mean() for s in shares))
     work = w1 / T
     contention = wT - work - imbalance - overhead
@@ -122,6 +129,9 @@ def main(argv=None):
                     ("contention (the remainder: threads slowing each other)", contention)):
         print(f"| {name} | {v * 1e3:.3f} | {v / wT:.0%} |")
     print(f"stage shares alone [ms], phase x thread: {np.round(shares * 1e3, 3).tolist()}")
+    print(f"one thread against the serial step (graphs): slab {w1 * 1e3:.3f} ms, serial {ws * 1e3:.3f} ms "
+          f"({ws / w1:.2f}x); the slab step's halted step on one thread {over1 * 1e3:.3f} ms "
+          f"({over1 / w1:.0%} of its step); {T} threads {ws / wT:.2f}x the serial step")
 
 
 if __name__ == "__main__":
