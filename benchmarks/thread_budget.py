@@ -7,7 +7,7 @@ On the bench bed (bench_bed.build, the same bed as benchmarks/liggghts/), in one
    round: wall time and process CPU time per step (medians of ``--rounds`` blocks of ``--steps``);
 2. its overhead: the same T-thread step (and the one-thread one) with the halt flag raised, so that every kernel returns at once --
    what is left is the step's Python, its launches and the crew's hand-offs;
-3. its imbalance: each thread's share of each stage (phase 0, phase 1 with its integration) replayed alone,
+3. its imbalance: each thread's share of each stage (phase 0, phase 1 with its integration) run alone,
    one after the other: a stage lasts as long as its slowest share, so sum over stages of (max - mean).
 
 Then T-thread step = one-thread step / T + imbalance + overhead + contention, the last the remainder: the
@@ -41,38 +41,21 @@ def block(solver, state, contacts, steps):
 
 
 def stage_shares(solver, state, contacts, steps):
-    """Median seconds of each thread's share of each stage of the slab step, replayed alone, one after another
-    (the plan's recorded launches, as Solver._launch_step_slab runs them): shares[stage][thread]."""
-    b, halt = solver._no_bonds, solver._no_halt
+    """Median seconds of each thread's share of each stage of the slab step, run alone, one after another (the
+    solver's own step, Solver._launch_step_slab, with its stages' tasks run in turn): shares[stage][thread]."""
     times = []
     for _ in range(steps):
-        sch, plan = solver._slab_plan(state, contacts, b, halt)
-        for c in plan["pre"]:
-            c.launch()
-        for a in solver._acc.values():
-            a.zero_()
-        for a in (state.f, state.torque, state.rolling, state.load):
-            a.zero_()
         row = []
-        for phase in (0, 1):
+
+        def in_turn(task, n, row=row):
             per = []
-            for t in range(solver.threads):
+            for t in range(n):
                 t0 = time.perf_counter()
-                for c in plan["work"][phase][t]:
-                    c.launch()
+                task(t)
                 per.append(time.perf_counter() - t0)
             row.append(per)
-        for c in plan["far"]:
-            c.launch()
-        for dst, src, add in plan["sums"]:
-            if add:
-                dst += src.sum(0)
-            else:
-                dst[...] = src.sum(0)
-        for c in plan["integrate"]:
-            c.launch()
-        for c in plan["post"]:
-            c.launch()
+
+        solver._launch_step_slab(state, contacts, solver._no_bonds, solver._no_halt, fan_out=in_turn)
         times.append(row)
     return np.median(np.array(times), axis=0)
 

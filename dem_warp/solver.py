@@ -402,7 +402,10 @@ class Solver:
         self._plan = (key, (state, contacts, b, self.probes, halt, self._slab_walls, self._slab_probes), plan)
         return sch, plan
 
-    def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt):
+    def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt, fan_out=None):
+        """One slab step's launches; ``fan_out(task, n)`` runs each stage's tasks (default the crew's, all at
+        once; benchmarks/thread_budget.py passes one that runs and times them one after another)."""
+        fan_out = self._fan_out if fan_out is None else fan_out
         if contacts.half != 2:
             raise ConfigError("Contacts.half", contacts.half, "2 with threads in the 'slab' layout (make the "
                               "contacts with Solver.contacts, or restore them with checkpoint.restore_contacts)")
@@ -421,7 +424,7 @@ class Solver:
         T = self.threads
         for phase in (0, 1):
             work = plan["work"][phase]
-            self._fan_out(lambda t: run(work[t]), T)
+            fan_out(lambda t: run(work[t]), T)
         run(plan["far"])
         # the walls' and probes' sums, row by row in slab order (CPU arrays: numpy views)
         for dst, src, add in plan["sums"]:
@@ -431,7 +434,7 @@ class Solver:
                 dst[...] = src.sum(0)
         integrate = plan["integrate"]
         if integrate:  # (else it ran in phase 1)
-            self._fan_out(lambda k: run(integrate[k]), T)
+            fan_out(lambda k: run(integrate[k]), T)
         run(plan["post"])
 
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):

@@ -116,7 +116,8 @@ def test_sphere_pressed_on_a_skewed_plate_feels_hertz_along_the_normal(device):
     f, _, w = forces_after_steps(model, steps=1)
     e_star = 2 * SOFT[1] * (1 + SOFT[2]) / (1 - SOFT[2] ** 2)
     f_hertz = 4.0 / 3.0 * e_star * math.sqrt(R) * delta**1.5
-    # the step moved it by v dt with v = F/m dt: delta changes by ~F dt^2 / m, far below the tolerance
+    # forces are those of the start of the step; the centre is stored in float32 (x_comp starts at 0): one ulp
+    # of its ~0.05 m coordinates, 3.7e-9 m, is 2e-5 of delta and 3e-5 of F, hence rtol 1e-4
     np.testing.assert_allclose(f[0], f_hertz * n, rtol=1e-4, atol=1e-4 * f_hertz)
     np.testing.assert_allclose(w, -f_hertz * n, rtol=1e-4, atol=1e-4 * f_hertz)
 

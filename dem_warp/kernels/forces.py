@@ -188,7 +188,7 @@ def wall_contacts_plates(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: floa
     """wall_contacts, a flat parallelogram's (a plate's) contact whose foot lies on its face by the face's plane
     (kernels.walls.plate_foot), the BVH query only for other meshes and off a plate's face (its edges and
     corners): the same closest point to float64 rounding.  The CPU's (forces.CUDA_PLATES).  The query's lines
-    repeat wall_contacts' on purpose: shared as one function they cost CUDA's variants 4-9 registers
+    repeat wall_contacts' on purpose: shared as one function they cost CUDA's default (BVH) variants 4-9 registers
     (benchmarks/kernel_resources.py, 2026-12-18)."""
     f = f_in
     tq = tq_in
@@ -265,7 +265,7 @@ def _force_blocks() -> int:
 FORCE_BLOCKS_PER_SM = _force_blocks()
 """CUDA: the force kernel's minimum resident blocks of 256 per SM asked of the compiler (__launch_bounds__
 (256, N): it budgets registers, spilling if need be); 0, the compiler's choice (the generic kernel
-158 registers on sm_90, one block an SM; its variants 112-154: benchmarks/kernel_resources.py).  Read at
+158 registers on sm_90, one block an SM; its variants 104-152: benchmarks/kernel_resources.py).  Read at
 import, from DEM_WARP_FORCE_BLOCKS, so that a benchmark can time both (benchmarks/gpu_session.sh bounds); no
 effect on the CPU or on results."""
 
