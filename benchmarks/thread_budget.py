@@ -1,5 +1,5 @@
 """Where the threaded slab step's time goes against one thread's (issue 17): its work divided by the threads,
-the imbalance of its stages, its Python and hand-offs, and what is left -- the threads slowing each other.
+the imbalance of the threads' runs, its Python and hand-offs, and what is left -- the threads slowing each other.
 
 On the bench bed (bench_bed.build, the same bed as benchmarks/liggghts/), in one process:
 
@@ -7,8 +7,9 @@ On the bench bed (bench_bed.build, the same bed as benchmarks/liggghts/), in one
    round: wall time and process CPU time per step (medians of ``--rounds`` blocks of ``--steps``);
 2. its overhead: the same T-thread step (and the one-thread one) with the halt flag raised, so that every kernel returns at once --
    what is left is the step's Python, its launches and the crew's hand-offs;
-3. its imbalance: each thread's share of each stage (phase 0, phase 1 with its integration) run alone,
-   one after the other: a stage lasts as long as its slowest share, so sum over stages of (max - mean).
+3. its imbalance: each thread's run (dem_warp.slabs: its even, inner and boundary slabs, its integration),
+   each segment of every run timed alone, one after another: the threads meet once, at the end of the step,
+   so the step lasts as long as the longest run: max - mean over the threads of their runs' sums.
 
 Then T-thread step = one-thread step / T + imbalance + overhead + contention, the last the remainder: the
 time the threads lose to each other running at once (shared caches and memory; on this 2-core VM a
@@ -41,8 +42,8 @@ def block(solver, state, contacts, steps):
 
 
 def stage_shares(solver, state, contacts, steps):
-    """Median seconds of each thread's share of each stage of the slab step, run alone, one after another (the
-    solver's own step, Solver._launch_step_slab, with its stages' tasks run in turn): shares[stage][thread]."""
+    """Median seconds of each thread's segment k of the slab step, run alone, one after another (the solver's
+    own step, Solver._launch_step_slab, its runs' segments run in turn): shares[segment][thread]."""
     times = []
     for _ in range(steps):
         row = []
@@ -55,7 +56,7 @@ def stage_shares(solver, state, contacts, steps):
                 per.append(time.perf_counter() - t0)
             row.append(per)
 
-        solver._launch_step_slab(state, contacts, solver._no_bonds, solver._no_halt, fan_out=in_turn)
+        solver._launch_step_slab(state, contacts, solver._no_bonds, solver._no_halt, in_turn=in_turn)
         times.append(row)
     return np.median(np.array(times), axis=0)
 
@@ -97,7 +98,8 @@ def main(argv=None):
     w1, wT = float(np.median(wall["1"])), float(np.median(wall["T"]))
     cT = float(np.median(cpu["T"]))
     overhead = over
-    imbalance = float(sum(s.max() - s.mean() for s in shares))
+    per_run = shares.sum(0)  # each thread's run
+    imbalance = float(per_run.max() - per_run.mean())
     work = w1 / T
     contention = wT - work - imbalance - overhead
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -107,11 +109,11 @@ def main(argv=None):
           f"{cT * 1e3:.3f} ms ({cT / wT:.2f} cores busy)")
     print("| part of the T-thread step | ms a step | share |")
     print("|---|---|---|")
-    for name, v in ((f"one thread's step / {T}", work), ("imbalance of the stages (sum of max - mean)", imbalance),
+    for name, v in ((f"one thread's step / {T}", work), ("imbalance of the threads' runs (max - mean)", imbalance),
                     ("Python, launches, hand-offs (halted step)", overhead),
                     ("contention (the remainder: threads slowing each other)", contention)):
         print(f"| {name} | {v * 1e3:.3f} | {v / wT:.0%} |")
-    print(f"stage shares alone [ms], phase x thread: {np.round(shares * 1e3, 3).tolist()}")
+    print(f"segments alone [ms], (even, inner, boundary, integration) x thread: {np.round(shares * 1e3, 3).tolist()}")
     print(f"one thread against the serial step (graphs): slab {w1 * 1e3:.3f} ms, serial {ws * 1e3:.3f} ms "
           f"({ws / w1:.2f}x); the slab step's halted step on one thread {over1 * 1e3:.3f} ms "
           f"({over1 / w1:.0%} of its step); {T} threads {ws / wT:.2f}x the serial step")

@@ -4,34 +4,44 @@ The bed is cut across its longest axis into slabs a little wider than the
 neighbour search radius (``contacts.slabs``), so that every listed pair and
 nearly every bond joins particles of one slab or of two neighbouring ones.
 The neighbour list holds each pair once, in the row of its particle of the
-lower slab (``Contacts(half=2)``), and a bond belongs to its lower slab: work
-on slab s then writes only to particles of slabs s and s + 1.  The even slabs
-run first, all at once, one thread taking a run of them; then the odd ones:
+lower slab (``Contacts(half=2)``), and a bond belongs to its lower slab: the
+work of slab s (its rows' pairs, its bonds) writes only to particles of slabs
+s and s + 1.  Two colours order that work: an even slab's work comes before
+the work of the odd slabs beside it,
 
-    phase 0: slabs 0, 2, 4, ...  write {0, 1}, {2, 3}, {4, 5}, ...   disjoint
-    phase 1: slabs 1, 3, 5, ...  write {1, 2}, {3, 4}, {5, 6}, ...   disjoint
+    work(2k)   writes {2k, 2k + 1}           (no dependency)
+    work(2k+1) writes {2k + 1, 2k + 2}       after work(2k) and work(2k + 2)
 
-so no two threads ever write one particle, and each particle receives, in a
-phase, the contributions of exactly one slab, in that slab's fixed order:
-the sums (and so every bit of the result) do not depend on how many threads
-share the slabs.  A bond whose ends lie more than one slab apart (a bond
-stretched past a slab's width) runs after both phases, alone.  The walls'
-and probes' sums go to one row per slab, added in slab order after the
-phases.
+so each particle of slab s receives, every step, the contributions of work(s - 1)
+and work(s) -- the even one first, each in its slab's fixed order: the sums
+(and so every bit of the result) do not depend on which thread runs a slab or
+when.
 
-A slab's forces are complete once it and the slab below it have run: after
-odd slab s, slabs s and s + 1.  So, when there are no far bonds, the thread
-that ran the odd slabs s_a .. s_b in phase 1 then integrates the slabs up to
-s_b + 1 (from where the thread before it stopped; thread 0 from slab 0): no
-other thread reads those particles in phase 1 (work on slab t reads only
-slabs t and t + 1), so the integration needs no stage of its own.
+Each thread takes one contiguous run of slabs, the runs balanced by their work
+(particles, pairs, bonds, integration); it runs, in one go,
+
+    even      its even slabs (first those a neighbouring thread's odd slab waits for)
+    inner     its odd slabs whose two even neighbours are its own
+    boundary  its odd slabs beside another thread's even slab, once that thread's even work is done
+    integrate the slabs whose forces its odd work completed (below)
+
+with no barrier: a thread waits only, before its boundary slabs, for the even
+work of the threads beside it -- which they ran first.  Slab u is complete,
+and read by nobody else this step, once work(u - 1) and work(u) have run: the
+thread of the odd one of them (u if u is odd, else u - 1; slab 0 with slab 1)
+integrates it at the end of its run.  A bond whose ends lie more than one slab
+apart (a bond stretched past a slab's width) runs after every thread, alone,
+and the integration then is a stage of its own.  The walls' and probes' sums
+go to one row per slab, added in slab order after the threads.
 
     s = schedule(slab, bond_pairs, threads, rows)
-    s.particles, s.bonds                # work orders (indices), phase 0 then phase 1 (then the far bonds)
-    s.ranges[phase][t]                  # ((p_lo, p_hi), (b_lo, b_hi)): thread t's slice of both orders
+    s.particles, s.bonds                # work orders (indices): each thread's segments in turn (then the far bonds)
+    s.segments[t][k]                    # ((p_lo, p_hi), (b_lo, b_hi)): thread t's segment k (EVEN, INNER, BOUNDARY)
+    s.waits[t]                          # the threads whose even segment t's boundary segment waits for
+    s.owner[slab]                       # the thread of each slab
     s.far                               # (b_lo, b_hi): the far bonds' slice of s.bonds
-    s.by_slab, s.integrate[t]           # particles in slab order; thread t's slice of it to integrate in phase 1
-    writes(s, entries, bond_pairs)      # the particles each thread writes in each phase (tests)
+    s.by_slab, s.integrate[t]           # particles in slab order; thread t's slice of it to integrate
+    writes(s, entries, bond_pairs)      # the particles each segment writes (tests)
 """
 from __future__ import annotations
 
@@ -39,39 +49,55 @@ from dataclasses import dataclass
 
 import numpy as np
 
+EVEN, INNER, BOUNDARY = 0, 1, 2
+"""The segments of a thread's run, in the order it runs them (then its integration)."""
+
+INTEGRATE_WEIGHT = 0.4
+"""Work of integrating one particle, in the balance's units (one unit: a particle's or a pair's force work):
+measured on the bench bed (this project's 2-core CPU, 2026-12-18), 0.033 us a particle integrated against
+0.30 us a particle's forces with its 2.9 pairs (3.9 units)."""
+
 
 @dataclass
 class Schedule:
-    """Work orders and thread slices of one neighbour-list build (see the module's docstring)."""
+    """Work orders and thread segments of one neighbour-list build (see the module's docstring)."""
 
     particles: np.ndarray
-    """Particle indices, phase 0's slabs then phase 1's, each slab's particles in index order, shape [N]."""
+    """Particle indices: thread 0's segments (even, inner, boundary), then thread 1's, ...; each slab's
+    particles in index order, shape [N]."""
     bonds: np.ndarray
-    """Bond indices in the same slab order (a bond in its lower slab), then the far bonds, shape [B]."""
-    ranges: list
-    """ranges[phase][thread] = ((p_lo, p_hi), (b_lo, b_hi)): that thread's slices of ``particles`` and ``bonds``."""
+    """Bond indices in the same order (a bond in its lower slab), then the far bonds, shape [B]."""
+    segments: list
+    """segments[thread][k] = ((p_lo, p_hi), (b_lo, b_hi)): that thread's segment k (EVEN, INNER, BOUNDARY) of
+    ``particles`` and ``bonds``."""
+    waits: list
+    """waits[thread]: the threads whose EVEN segment must end before that thread's BOUNDARY segment starts."""
+    owner: np.ndarray
+    """The thread of each slab, shape [slab_count] (non-decreasing: contiguous runs)."""
     far: tuple
-    """(b_lo, b_hi): the far bonds (ends more than one slab apart), run alone after both phases."""
+    """(b_lo, b_hi): the far bonds (ends more than one slab apart), run alone after every thread."""
     slab_count: int
     """Slabs in use (rows of the walls' and probes' sums) [-]."""
     by_slab: np.ndarray
     """Particle indices in slab order (each slab's in index order), shape [N]."""
     integrate: list
-    """integrate[thread] = (lo, hi): the slice of ``by_slab`` that thread integrates after its phase-1 slabs
+    """integrate[thread] = (lo, hi): the slice of ``by_slab`` that thread integrates at the end of its run
     (contiguous, in thread order, covering every particle; see the module's docstring)."""
 
 
 def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows: np.ndarray | None = None) -> Schedule:
-    """The coloured schedule for particle slabs ``slab`` (int [N], from 0), bonds ``bond_pairs`` (int [B, 2])
-    and ``threads`` threads: each thread takes a run of whole slabs of a colour, the runs balanced by their
-    particles plus bonds plus, given ``rows`` (int [N]: the pairs in each particle's row of the list), pairs
-    -- each a unit of work (the force kernel's cost is mostly its pairs).  Which thread takes which slab
-    changes no bit of the result, only the balance."""
+    """The schedule for particle slabs ``slab`` (int [N], from 0), bonds ``bond_pairs`` (int [B, 2]) and
+    ``threads`` threads: each thread takes a contiguous run of slabs, the runs cut where the running work is
+    nearest t / threads of the whole -- a slab's work its particles plus bonds plus, given ``rows`` (int [N]:
+    the pairs in each particle's row of the list), pairs, plus INTEGRATE_WEIGHT a particle.  Which thread takes
+    which slab changes no bit of the result, only the balance."""
     slab = np.asarray(slab, np.int64)
     n = len(slab)
     n_slab = int(slab.max()) + 1 if n else 1
+    threads = int(threads)
     porder = np.argsort(slab, kind="stable")
     pslab = slab[porder]
+    pstart = np.searchsorted(pslab, np.arange(n_slab + 1), side="left")  # slab s: porder[pstart[s]:pstart[s+1]]
     if bond_pairs is not None and len(bond_pairs):
         bp = np.asarray(bond_pairs, np.int64)
         si, sj = slab[bp[:, 0]], slab[bp[:, 1]]
@@ -82,56 +108,68 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows
         is_far = np.zeros(0, bool)
     border = np.argsort(bslab, kind="stable")
     border = border[~is_far[border]]
+    bsl = bslab[border]
+    bstart = np.searchsorted(bsl, np.arange(n_slab + 1), side="left")
     far = np.nonzero(is_far)[0]
-    parts, bparts, ranges = [], [], []
+    # the runs: cut where the running work is nearest t / threads of the whole
+    w = (np.diff(pstart) * (1.0 + INTEGRATE_WEIGHT) + np.diff(bstart)).astype(float)
+    if rows is not None:
+        w += np.bincount(slab, weights=np.asarray(rows, float), minlength=n_slab)
+    cum = np.concatenate([[0.0], np.cumsum(w)])
+    cuts = [0]
+    for t in range(1, threads):
+        k = int(np.argmin(np.abs(cum - cum[-1] * t / threads)))
+        cuts.append(max(k, cuts[-1]))
+    cuts.append(n_slab)
+    owner = np.zeros(n_slab, np.int64)
+    for t in range(threads):
+        owner[cuts[t]:cuts[t + 1]] = t
+    parts, bparts, segments, waits = [], [], [], []
     p_at, b_at = 0, 0
-    for c in (0, 1):
-        p = porder[pslab % 2 == c]
-        b = border[bslab[border] % 2 == c]
-        ps, bs = slab[p], bslab[b]
-        mine = np.arange(c, n_slab, 2)
-        w = np.bincount(ps, minlength=n_slab)[mine] + np.bincount(bs, minlength=n_slab)[mine]
-        if rows is not None:
-            w = w + np.bincount(ps, weights=np.asarray(rows)[p], minlength=n_slab)[mine].astype(np.int64)
-        cum = np.cumsum(w)
-        total = int(cum[-1]) if len(cum) else 0
-        # thread t takes the slabs mine[k_t:k_{t+1}], the cuts where the running weight passes t/threads
-        k = [0] + [int(np.searchsorted(cum, total * t / threads, side="left")) + 1 for t in range(1, threads)]
-        k = np.minimum(np.maximum.accumulate(np.array(k + [len(mine)])), len(mine))
-        lo_slab = np.append(mine, n_slab)[k]  # first slab number of each thread (n_slab: none)
-        pr = np.searchsorted(ps, lo_slab, side="left") + p_at
-        br = np.searchsorted(bs, lo_slab, side="left") + b_at
-        ranges.append([((int(pr[t]), int(pr[t + 1])), (int(br[t]), int(br[t + 1]))) for t in range(threads)])
-        parts.append(p)
-        bparts.append(b)
-        p_at += len(p)
-        b_at += len(b)
-    bonds = np.concatenate(bparts + [far]).astype(np.int32)
-    particles = np.concatenate(parts).astype(np.int32)
-    # integration after phase 1: thread t the slabs [e_{t-1}, e_t), e_t = its last odd slab + 2 (capped)
-    ends, e = [], 0
-    for (plo, phi), _ in ranges[1]:
-        if phi > plo:
-            e = min(int(slab[particles[phi - 1]]) + 2, n_slab)
-        ends.append(e)
-    ends[-1:] = [n_slab] if ends else []
-    cut = np.searchsorted(pslab, np.array([0] + ends), side="left")
-    integrate = [(int(cut[t]), int(cut[t + 1])) for t in range(threads)]
-    return Schedule(particles, bonds, ranges, (b_at, b_at + len(far)), n_slab, porder.astype(np.int32), integrate)
+    for t in range(threads):
+        mine = range(cuts[t], cuts[t + 1])
+        beside = lambda s: {int(owner[u]) for u in (s - 1, s + 1) if 0 <= u < n_slab} - {t}
+        evens = [s for s in mine if s % 2 == 0]
+        evens = [s for s in evens if beside(s)] + [s for s in evens if not beside(s)]  # the awaited ones first
+        odds = [s for s in mine if s % 2 == 1]
+        segs = (evens, [s for s in odds if not beside(s)], [s for s in odds if beside(s)])
+        waits.append(sorted(set().union(*[beside(s) for s in segs[BOUNDARY]])))
+        row = []
+        for slabs_k in segs:
+            p = [porder[pstart[s]:pstart[s + 1]] for s in slabs_k]
+            b = [border[bstart[s]:bstart[s + 1]] for s in slabs_k]
+            np_, nb = sum(map(len, p)), sum(map(len, b))
+            row.append(((p_at, p_at + np_), (b_at, b_at + nb)))
+            parts += p
+            bparts += b
+            p_at += np_
+            b_at += nb
+        segments.append(row)
+    # slab u is integrated by the thread of the odd one of u - 1, u (slab 0 with slab 1)
+    odd_of = np.array([u if u % 2 else max(u - 1, 0) for u in range(n_slab)])
+    if n_slab > 1:
+        odd_of[0] = 1
+    integrator = owner[odd_of]
+    ends = np.searchsorted(integrator, np.arange(threads + 1), side="left")  # thread t: slabs ends[t]:ends[t+1]
+    integrate = [(int(pstart[ends[t]]), int(pstart[ends[t + 1]])) for t in range(threads)]
+    empty = [np.zeros(0, np.int64)]
+    bonds = np.concatenate(bparts + [far] + empty).astype(np.int32)
+    particles = np.concatenate(parts + empty).astype(np.int32)
+    return Schedule(particles, bonds, segments, waits, owner, (b_at, b_at + len(far)), n_slab,
+                    porder.astype(np.int32), integrate)
 
 
 def writes(s: Schedule, pairs: np.ndarray, bond_pairs: np.ndarray | None) -> list:
-    """The particles each thread writes in each phase: ``writes(...)[phase][thread]`` (a set), given the
-    list's entries as (row particle, partner) [P, 2] and the bonds [B, 2].  A race-free schedule has
-    disjoint sets within a phase (tests/test_threads.py)."""
+    """The particles each segment writes: ``writes(...)[thread][k]`` (a set) for segment k (EVEN, INNER,
+    BOUNDARY), given the list's entries as (row particle, partner) [P, 2] and the bonds [B, 2]."""
     pairs = np.asarray(pairs)
     by_row = {}
     for i, j in pairs:
         by_row.setdefault(int(i), []).append(int(j))
     out = []
-    for phase in (0, 1):
+    for row in s.segments:
         per = []
-        for (plo, phi), (blo, bhi) in s.ranges[phase]:
+        for (plo, phi), (blo, bhi) in row:
             w = set()
             for i in s.particles[plo:phi]:
                 w.add(int(i))

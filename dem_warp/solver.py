@@ -14,6 +14,7 @@ matching each particle's old and new neighbour ids.
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 
 import numpy as np
@@ -236,8 +237,9 @@ class Solver:
         threads <= slices.
 
         ``layout = "slab"``: each pair once and no buffers -- the coloured schedule of :mod:`dem_warp.slabs`
-        (the bed in slabs across its longest axis, the even slabs at once, then the odd ones; every pair's and
-        bond's reactions added directly, the walls' and probes' sums one row per slab).  Bit-identical for
+        (the bed in slabs across its longest axis, each thread a run of them, an even slab's work before that of
+        the odd ones beside it; every pair's and bond's reactions added directly, the walls' and probes' sums
+        one row per slab).  Bit-identical for
         any number of threads (the slabs, fixed by the positions at each build, fix every rounding; ``slices``
         is not used)."""
         from concurrent.futures import ThreadPoolExecutor
@@ -256,6 +258,7 @@ class Solver:
         self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-build")
         if layout == "slab":
             self._crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
+            self._even_done = [threading.Event() for _ in range(self.threads)]  # thread t's even segment has run
             self._slab_key, self._slab_rows, self._plan = None, 0, None
             self.reuse_launches = True
             """The slab step replays its recorded launches until their key changes (_slab_plan); False records
@@ -341,11 +344,10 @@ class Solver:
             if m.wall_data.count:
                 K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
         plan["pre"] = cmds
-        plan["work"] = []
-        for phase in (0, 1):
+        plan["tasks"] = []
+        for t in range(self.threads):
             per = []
-            for t in range(self.threads):
-                (plo, phi), (blo, bhi) = sch.ranges[phase][t]
+            for (plo, phi), (blo, bhi) in sch.segments[t]:
                 with K.recording() as cmds:
                     if bhi > blo:
                         K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk,
@@ -357,10 +359,11 @@ class Solver:
                                         dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls,
                                         order=porder, contact_load=self.contact_load)
                 per.append(cmds)
-            plan["work"].append(per)
+            plan["tasks"].append(per)
+        plan["waits"] = sch.waits
         blo, bhi = sch.far
         with K.recording() as cmds:
-            if bhi > blo:  # bonds stretched across more than one slab: alone, after both phases
+            if bhi > blo:  # bonds stretched across more than one slab: alone, after every thread's run
                 K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
                                contact_load=self.contact_load,
                                dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=0, order=border,
@@ -368,7 +371,7 @@ class Solver:
         plan["far"] = cmds
         n, T = m.particle_count, self.threads
         plan["integrate"] = []
-        if bhi > blo:  # far bonds run after phase 1: the integration is a stage of its own, by index ranges
+        if bhi > blo:  # far bonds run after the threads: the integration is a stage of its own, by index ranges
             cut = np.linspace(0, n, T + 1).astype(int)
             for k in range(T):
                 with K.recording() as cmds:
@@ -376,13 +379,13 @@ class Solver:
                                        halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
                                        end=int(cut[k + 1]))
                 plan["integrate"].append(cmds)
-        else:  # each thread integrates the slabs its phase-1 work completed, at the end of that work (slabs)
+        else:  # each thread integrates the slabs its odd work completed, at the end of its run (slabs)
             for k, (lo, hi) in enumerate(sch.integrate):
                 with K.recording() as cmds:
                     if hi > lo:
                         K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
                                            halt=halt, dim=self._dim(hi - lo), start=lo, end=hi, order=sorder)
-                plan["work"][1][k] = plan["work"][1][k] + cmds
+                plan["tasks"][k].append(cmds)
         with K.recording() as cmds:
             if m.free_walls:
                 K.launch_wall_free(state, m, dt=self.dt, halt=halt)
@@ -402,10 +405,12 @@ class Solver:
         self._plan = (key, (state, contacts, b, self.probes, halt, self._slab_walls, self._slab_probes), plan)
         return sch, plan
 
-    def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt, fan_out=None):
-        """One slab step's launches; ``fan_out(task, n)`` runs each stage's tasks (default the crew's, all at
-        once; benchmarks/thread_budget.py passes one that runs and times them one after another)."""
-        fan_out = self._fan_out if fan_out is None else fan_out
+    def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt, in_turn=None):
+        """One slab step's launches: every thread's run (dem_warp.slabs) at once, on the crew.  ``in_turn(task,
+        n)``: instead, each segment of the runs (even, inner, boundary, integration) as a stage, its tasks
+        task(0) .. task(n - 1) run by ``in_turn`` (benchmarks/thread_budget.py runs and times them one after
+        another)."""
+        fan_out = self._fan_out
         if contacts.half != 2:
             raise ConfigError("Contacts.half", contacts.half, "2 with threads in the 'slab' layout (make the "
                               "contacts with Solver.contacts, or restore them with checkpoint.restore_contacts)")
@@ -421,10 +426,27 @@ class Solver:
             for c in cmds:
                 c.launch()
 
-        T = self.threads
-        for phase in (0, 1):
-            work = plan["work"][phase]
-            fan_out(lambda t: run(work[t]), T)
+        T, tasks, waits = self.threads, plan["tasks"], plan["waits"]
+        if in_turn is not None:  # each segment of every thread's run, one segment after another (benchmarks)
+            for k in range(max(map(len, tasks))):
+                in_turn(lambda t: run(tasks[t][k] if k < len(tasks[t]) else ()), T)
+        else:
+            done = self._even_done
+            for e in done:
+                e.clear()
+
+            def task(t):
+                seg = tasks[t]
+                try:
+                    run(seg[0])
+                finally:  # also after an error: no thread waits for ever (the error is raised after all end)
+                    done[t].set()
+                run(seg[1])
+                for u in waits[t]:
+                    done[u].wait()
+                for cmds in seg[2:]:
+                    run(cmds)
+            fan_out(task, T)
         run(plan["far"])
         # the walls' and probes' sums, row by row in slab order (CPU arrays: numpy views)
         for dst, src, add in plan["sums"]:
@@ -433,8 +455,8 @@ class Solver:
             else:
                 dst[...] = src.sum(0)
         integrate = plan["integrate"]
-        if integrate:  # (else it ran in phase 1)
-            fan_out(lambda k: run(integrate[k]), T)
+        if integrate:  # (else at the end of the threads' runs)
+            (in_turn or fan_out)(lambda k: run(integrate[k]), T)
         run(plan["post"])
 
     def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):

@@ -78,8 +78,8 @@ def test_any_thread_count_gives_the_same_bits(layout):
 
 
 def test_slab_step_with_a_far_bond_gives_the_same_bits_on_any_thread_count():
-    """A bond whose ends lie many slabs apart runs alone after both phases, so the slab step then integrates in
-    a stage of its own (by index ranges) instead of at the end of phase 1: 1, 2 and 3 threads still agree to
+    """A bond whose ends lie many slabs apart runs alone after the threads' runs, so the slab step then
+    integrates in a stage of its own (by index ranges) instead of at the end of each run: 1, 2 and 3 threads agree to
     the bit over 300 steps."""
     assert np.abs(scene(1, layout="slab", far_bond=True, steps=3)["bond_fn"][-1]) > 0  # the far bond acts
     ref = scene(1, layout="slab", far_bond=True)
@@ -90,10 +90,11 @@ def test_slab_step_with_a_far_bond_gives_the_same_bits_on_any_thread_count():
 
 
 def test_slab_integration_follows_completed_slabs():
-    """The slab schedule's integration ranges (phase 1, dem_warp.slabs): contiguous in slab order, in thread
-    order, covering every particle once; and every slab u thread t integrates is complete and read by no
-    other thread in phase 1 -- u itself (when odd) and u - 1 (when u is even and above 0) are among t's
-    phase-1 slabs.  Random beds of 1 to 30 slabs on 1 to 5 threads, weighted by random rows."""
+    """The slab schedule's integration ranges (dem_warp.slabs): contiguous in slab order, in thread order,
+    covering every particle once; and every slab u that thread t integrates is complete when t's run ends and
+    read by nobody after: the odd one of u - 1, u (u = 0: slab 1) is t's own, and the even one beside it is
+    t's or belongs to a thread t waits for.  Random beds of 1 to 30 slabs on 1 to 5 threads, weighted by
+    random rows."""
     from dem_warp.slabs import schedule
     rng = np.random.default_rng(11)
     for _ in range(200):
@@ -105,12 +106,13 @@ def test_slab_integration_follows_completed_slabs():
         assert all(a[1] == b[0] for a, b in zip(s.integrate, s.integrate[1:]))
         np.testing.assert_array_equal(np.sort(s.by_slab), np.arange(len(slab)))
         assert np.all(np.diff(slab[s.by_slab]) >= 0)
+        assert np.all(np.diff(s.owner) >= 0) and len(s.owner) == n_slab  # contiguous runs
         for t, (lo, hi) in enumerate(s.integrate):
-            (plo, phi), _ = s.ranges[1][t]
-            mine = set(slab[s.particles[plo:phi]].tolist())
             for u in set(slab[s.by_slab[lo:hi]].tolist()):
-                need = u if u % 2 else u - 1
-                assert need < 0 or need in mine, (n_slab, threads, t, u, sorted(mine))
+                odd = u if u % 2 else (u - 1 if u else min(1, n_slab - 1))
+                assert s.owner[odd] == t, (n_slab, threads, t, u)
+                even = u if u % 2 == 0 else u - 1  # the even one of u - 1, u
+                assert s.owner[even] == t or s.owner[even] in s.waits[t], (n_slab, threads, t, u)
 
 
 def test_threaded_particles_equal_the_serial_full_list_step():
@@ -192,45 +194,69 @@ def _slab_bed(threads, reverse=False):
     return model, state, solver, c, bonds
 
 
+def _races(s, entries, bond_pairs):
+    """Pairs of segments of two threads that may run at once (no wait orders them) and touch one particle:
+    forces written by both, or a particle one thread integrates (moves) while the other's segment writes it
+    (each segment reads the positions of the particles it writes).  A run is its even, inner and boundary
+    segments, then its integration (segment 3); thread t's boundary segment and integration come after the
+    even segment of every thread in s.waits[t].  Returns (t, k, u, m) for each clash."""
+    from dem_warp.slabs import BOUNDARY, EVEN, writes
+    w = writes(s, entries, bond_pairs)
+    runs = [w[t] + [set(s.by_slab[lo:hi].tolist())] for t, (lo, hi) in enumerate(s.integrate)]
+
+    def ordered(t, k, u, m):  # u's segment m ends before t's segment k starts
+        return k >= BOUNDARY and m == EVEN and u in s.waits[t]
+    clashes = []
+    for t in range(len(runs)):
+        for u in range(t + 1, len(runs)):
+            for k, mine in enumerate(runs[t]):
+                for m, theirs in enumerate(runs[u]):
+                    if k == 3 and m == 3:
+                        continue  # two integrations: disjoint ranges (the test above)
+                    if not (ordered(t, k, u, m) or ordered(u, m, t, k)) and mine & theirs:
+                        clashes.append((t, k, u, m))
+    return clashes
+
+
 def test_slab_schedule_never_lets_two_threads_write_one_particle():
-    """The coloured schedule (dem_warp.slabs): within a phase, the particles each thread writes (its slabs'
-    particles, their list partners, its bonds' ends) are disjoint sets, for 2 to 4 threads; every particle
-    and bond is scheduled once.  The check itself fails for a schedule made with slabs narrower than the
-    search radius (pairs then span three slabs)."""
-    from dem_warp.slabs import schedule, writes
+    """The slab schedule (dem_warp.slabs): two segments of different threads that may run at once never touch
+    one particle -- forces written by both, or a particle one thread integrates (moves) while the other reads
+    or writes it -- for 1 to 4 threads; every particle and bond is scheduled once.  The check itself fails for
+    a schedule made with slabs narrower than the search radius (pairs then span three slabs)."""
+    from dem_warp.slabs import schedule
     model, state, solver, c, bonds = _slab_bed(2)
     cnt, idx, _ = c.numpy_lists()
     entries = np.array([(i, idx[i, k]) for i in range(len(cnt)) for k in range(cnt[i])])
     assert len(entries) > 100 and bonds.count > 100
     slab = c.slab.numpy()
     assert slab.max() >= 7 and c.slab_axis == 0  # the 20-particle axis, numbered x-major: coherent
-    for threads in (2, 3, 4):
+    for threads in (1, 2, 3, 4):
         s = schedule(slab, bonds.pairs, threads)
         assert sorted(s.particles) == list(range(model.particle_count))
         assert sorted(s.bonds) == list(range(bonds.count))
-        for phase in writes(s, entries, bonds.pairs):
-            busy = [w for w in phase if w]
-            assert sum(len(w) for w in busy) == len(set().union(*busy)), (threads, phase)
+        assert _races(s, entries, bonds.pairs) == [], threads
+        assert threads == 1 or any(s.waits)  # the runs do meet
     narrow = np.floor(state.x.numpy()[:, 0] / (0.5 * c.slab_width)).astype(int)  # half-width slabs
     lower = (narrow[entries[:, 0]] < narrow[entries[:, 1]]) | ((narrow[entries[:, 0]] == narrow[entries[:, 1]])
                                                                & (entries[:, 0] < entries[:, 1]))
     oriented = np.where(lower[:, None], entries, entries[:, ::-1])  # the rows the narrow slabs would use
-    s = schedule(narrow, bonds.pairs, 3)
-    clash = [sum(len(w) for w in ph) - len(set().union(*ph)) for ph in writes(s, oriented, bonds.pairs)]
-    assert max(clash) > 0  # what the check catches
+    assert _races(schedule(narrow, bonds.pairs, 3), oriented, bonds.pairs)  # what the check catches
 
 
 def test_slab_schedule_balances_the_pairs_in_the_rows_when_given():
     """Eight slabs of 10 particles; the rows of slab 0 hold 40 pairs each, the others none.  By particles
-    alone the two threads of phase 0 (slabs 0, 2 | 4, 6) carry 20 particles each; with the pairs counted
-    (0: 410 units, 2, 4, 6: 10 each) thread 0 takes slab 0 alone, thread 1 slabs 2, 4 and 6."""
+    alone (each slab 10 x (1 + INTEGRATE_WEIGHT) units) the two runs are slabs 0-3 and 4-7; with the pairs
+    counted (slab 0: 414 units of 512) thread 0 takes slab 0 alone, the cut nearest half the work."""
     from dem_warp.slabs import schedule
     slab = np.repeat(np.arange(8), 10)
     rows = np.where(slab == 0, 40, 0)
     plain, weighted = schedule(slab, None, 2), schedule(slab, None, 2, rows)
-    sizes = lambda s: [hi - lo for (lo, hi), _ in s.ranges[0]]
-    assert sizes(plain) == [20, 20] and sizes(weighted) == [10, 30]
+    assert plain.owner.tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    assert weighted.owner.tolist() == [0, 1, 1, 1, 1, 1, 1, 1]
+    sizes = lambda s: [sum(hi - lo for (lo, hi), _ in row) for row in s.segments]
+    assert sizes(plain) == [40, 40] and sizes(weighted) == [10, 70]
     assert sorted(weighted.particles) == list(range(80))
+    assert plain.waits == [[1], []] and weighted.waits == [[], [0]]  # slab 3 waits for slab 4; slab 1 for 0
 
 
 def test_slab_layout_resumes_from_a_checkpoint_bit_for_bit(tmp_path):
@@ -293,6 +319,36 @@ def test_fan_out_runs_task_zero_here_and_waits_for_every_task_before_raising():
     here = threading.get_ident()
     assert where[0] == here and where[1] != here and where[2] != here  # 1 and 2 on the pool
     assert sorted(done) == [0, 2]  # both other tasks ended before the error came back
+
+
+def test_a_failing_even_segment_comes_back_as_its_error_and_no_thread_waits_for_ever():
+    """The slab step's threads wait for the even work of the threads beside them (Schedule.waits): when that
+    work fails, its thread still signals it (the waiting thread goes on) and the step raises the error once
+    every run has ended, instead of hanging.  A watchdog thread runs the step: it must end within 60 s."""
+    import threading
+    model, state, solver, c, bonds = _slab_bed(2)
+    solver.advance(state, c, bonds, 2)
+    sch, plan = solver._slab_plan(state, c, bonds, solver._no_halt)
+    waiter = next(t for t, w in enumerate(sch.waits) if w)
+    failing = sch.waits[waiter][0]
+
+    class Boom:
+        def launch(self):
+            raise RuntimeError(f"even segment of thread {failing} failed")
+    plan["tasks"][failing][0] = [Boom()]
+    out = {}
+
+    def step():
+        try:
+            solver._launch_step_slab(state, c, bonds, solver._no_halt)
+        except RuntimeError as e:
+            out["error"] = str(e)
+    watchdog = threading.Thread(target=step, daemon=True)
+    watchdog.start()
+    watchdog.join(60.0)
+    assert not watchdog.is_alive(), "the step hung"
+    assert out.get("error") == f"even segment of thread {failing} failed"
+    solver._crew.close()  # its worker ends now, not when collected during a later test
 
 
 def test_auto_threads_step_big_beds_on_every_core_and_small_ones_serially(monkeypatch):
