@@ -20,6 +20,7 @@ when.
 Each thread takes one contiguous run of slabs, the runs balanced by their work
 (particles, pairs, bonds, integration); it runs, in one go,
 
+    zero      the force sums of the slabs its even work adds to first (below)
     even      its even slabs (first those a neighbouring thread's odd slab waits for)
     inner     its odd slabs whose two even neighbours are its own
     boundary  its odd slabs beside another thread's even slab, once that thread's even work is done
@@ -29,7 +30,8 @@ with no barrier: a thread waits only, before its boundary slabs, for the even
 work of the threads beside it -- which they ran first.  Slab u is complete,
 and read by nobody else this step, once work(u - 1) and work(u) have run: the
 thread of the odd one of them (u if u is odd, else u - 1; slab 0 with slab 1)
-integrates it at the end of its run.  A bond whose ends lie more than one slab
+integrates it at the end of its run.  Likewise the thread of the even one
+zeroes slab u's force sums before its even work: nobody adds to them before.  A bond whose ends lie more than one slab
 apart (a bond stretched past a slab's width) runs after every thread, alone,
 and the integration then is a stage of its own.  The walls' and probes' sums
 go to one row per slab, added in slab order after the threads.
@@ -41,6 +43,7 @@ go to one row per slab, added in slab order after the threads.
     s.owner[slab]                       # the thread of each slab
     s.far                               # (b_lo, b_hi): the far bonds' slice of s.bonds
     s.by_slab, s.integrate[t]           # particles in slab order; thread t's slice of it to integrate
+    s.zero[t]                           # thread t's slice of by_slab to zero the force sums of, first
     writes(s, entries, bond_pairs)      # the particles each segment writes (tests)
 """
 from __future__ import annotations
@@ -83,6 +86,10 @@ class Schedule:
     integrate: list
     """integrate[thread] = (lo, hi): the slice of ``by_slab`` that thread integrates at the end of its run
     (contiguous, in thread order, covering every particle; see the module's docstring)."""
+    zero: list
+    """zero[thread] = (lo, hi): the slice of ``by_slab`` whose force sums that thread zeroes at the start of its
+    run -- slab u's by the thread of the even one of u - 1, u, whose work adds to u first (contiguous, in
+    thread order, covering every particle)."""
 
 
 def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows: np.ndarray | None = None) -> Schedule:
@@ -152,11 +159,14 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows
     integrator = owner[odd_of]
     ends = np.searchsorted(integrator, np.arange(threads + 1), side="left")  # thread t: slabs ends[t]:ends[t+1]
     integrate = [(int(pstart[ends[t]]), int(pstart[ends[t + 1]])) for t in range(threads)]
+    zeroer = owner[np.arange(n_slab) - np.arange(n_slab) % 2]  # slab u: the thread of the even one of u - 1, u
+    ends = np.searchsorted(zeroer, np.arange(threads + 1), side="left")
+    zero = [(int(pstart[ends[t]]), int(pstart[ends[t + 1]])) for t in range(threads)]
     empty = [np.zeros(0, np.int64)]
     bonds = np.concatenate(bparts + [far] + empty).astype(np.int32)
     particles = np.concatenate(parts + empty).astype(np.int32)
     return Schedule(particles, bonds, segments, waits, owner, (b_at, b_at + len(far)), n_slab,
-                    porder.astype(np.int32), integrate)
+                    porder.astype(np.int32), integrate, zero)
 
 
 def writes(s: Schedule, pairs: np.ndarray, bond_pairs: np.ndarray | None) -> list:

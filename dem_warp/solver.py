@@ -347,6 +347,11 @@ class Solver:
         plan["tasks"] = []
         for t in range(self.threads):
             per = []
+            lo, hi = sch.zero[t]
+            with K.recording() as zero:
+                if hi > lo:  # the force sums this thread's even work adds to first (slabs.Schedule.zero)
+                    K.launch_zero_sums(state, m, order=sorder, chunk=self.chunk, dim=self._dim(hi - lo), start=lo,
+                                       end=hi)
             for (plo, phi), (blo, bhi) in sch.segments[t]:
                 with K.recording() as cmds:
                     if bhi > blo:
@@ -359,6 +364,7 @@ class Solver:
                                         dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls,
                                         order=porder, contact_load=self.contact_load)
                 per.append(cmds)
+            per[0] = zero + per[0]  # zeroing, then the even segment
             plan["tasks"].append(per)
         plan["waits"] = sch.waits
         blo, bhi = sch.far
@@ -418,9 +424,7 @@ class Solver:
         for c in plan["pre"]:
             c.launch()
         for a in self._acc.values():
-            a.zero_()
-        for a in (state.f, state.torque, state.rolling, state.load):
-            a.zero_()
+            a.zero_()  # (the particles' force sums: each thread zeroes its own, first in its run)
 
         def run(cmds):
             for c in cmds:

@@ -90,10 +90,11 @@ def test_slab_step_with_a_far_bond_gives_the_same_bits_on_any_thread_count():
 
 
 def test_slab_integration_follows_completed_slabs():
-    """The slab schedule's integration ranges (dem_warp.slabs): contiguous in slab order, in thread order,
-    covering every particle once; and every slab u that thread t integrates is complete when t's run ends and
-    read by nobody after: the odd one of u - 1, u (u = 0: slab 1) is t's own, and the even one beside it is
-    t's or belongs to a thread t waits for.  Random beds of 1 to 30 slabs on 1 to 5 threads, weighted by
+    """The slab schedule's integration and zeroing ranges (dem_warp.slabs): contiguous in slab order, in
+    thread order, covering every particle once; every slab u that thread t integrates is complete when t's run
+    ends and read by nobody after: the odd one of u - 1, u (u = 0: slab 1) is t's own, and the even one beside
+    it is t's or belongs to a thread t waits for; and t zeroes the slabs the even work of its own adds to
+    first.  Random beds of 1 to 30 slabs on 1 to 5 threads, weighted by
     random rows."""
     from dem_warp.slabs import schedule
     rng = np.random.default_rng(11)
@@ -102,8 +103,9 @@ def test_slab_integration_follows_completed_slabs():
         slab = rng.integers(0, n_slab, int(rng.integers(n_slab, 40 * n_slab)))
         slab[:n_slab] = np.arange(n_slab)  # every slab in use
         s = schedule(slab, None, threads, rng.integers(0, 9, len(slab)))
-        assert s.integrate[0][0] == 0 and s.integrate[-1][1] == len(slab)
-        assert all(a[1] == b[0] for a, b in zip(s.integrate, s.integrate[1:]))
+        for ranges in (s.integrate, s.zero):  # contiguous, in thread order, every particle once
+            assert ranges[0][0] == 0 and ranges[-1][1] == len(slab)
+            assert all(a[1] == b[0] for a, b in zip(ranges, ranges[1:]))
         np.testing.assert_array_equal(np.sort(s.by_slab), np.arange(len(slab)))
         assert np.all(np.diff(slab[s.by_slab]) >= 0)
         assert np.all(np.diff(s.owner) >= 0) and len(s.owner) == n_slab  # contiguous runs
@@ -113,6 +115,9 @@ def test_slab_integration_follows_completed_slabs():
                 assert s.owner[odd] == t, (n_slab, threads, t, u)
                 even = u if u % 2 == 0 else u - 1  # the even one of u - 1, u
                 assert s.owner[even] == t or s.owner[even] in s.waits[t], (n_slab, threads, t, u)
+        for t, (lo, hi) in enumerate(s.zero):  # slab u zeroed by the thread whose (even) work adds to it first
+            for u in set(slab[s.by_slab[lo:hi]].tolist()):
+                assert s.owner[u - u % 2] == t, (n_slab, threads, t, u)
 
 
 def test_threaded_particles_equal_the_serial_full_list_step():
@@ -196,23 +201,25 @@ def _slab_bed(threads, reverse=False):
 
 def _races(s, entries, bond_pairs):
     """Pairs of segments of two threads that may run at once (no wait orders them) and touch one particle:
-    forces written by both, or a particle one thread integrates (moves) while the other's segment writes it
-    (each segment reads the positions of the particles it writes).  A run is its even, inner and boundary
-    segments, then its integration (segment 3); thread t's boundary segment and integration come after the
-    even segment of every thread in s.waits[t].  Returns (t, k, u, m) for each clash."""
-    from dem_warp.slabs import BOUNDARY, EVEN, writes
+    forces written (or zeroed) by both, or a particle one thread integrates (moves) while the other's segment
+    writes it (each segment reads the positions of the particles it writes).  A run is its zeroing (segment
+    0), its even, inner and boundary segments (1-3), then its integration (4); thread t's boundary segment and
+    integration come after the zeroing and even segment of every thread in s.waits[t].  Returns (t, k, u, m)
+    for each clash."""
+    from dem_warp.slabs import writes
     w = writes(s, entries, bond_pairs)
-    runs = [w[t] + [set(s.by_slab[lo:hi].tolist())] for t, (lo, hi) in enumerate(s.integrate)]
+    runs = [[set(s.by_slab[slice(*s.zero[t])].tolist())] + w[t] + [set(s.by_slab[slice(*s.integrate[t])].tolist())]
+            for t in range(len(w))]
 
     def ordered(t, k, u, m):  # u's segment m ends before t's segment k starts
-        return k >= BOUNDARY and m == EVEN and u in s.waits[t]
+        return k >= 3 and m <= 1 and u in s.waits[t]
     clashes = []
     for t in range(len(runs)):
         for u in range(t + 1, len(runs)):
             for k, mine in enumerate(runs[t]):
                 for m, theirs in enumerate(runs[u]):
-                    if k == 3 and m == 3:
-                        continue  # two integrations: disjoint ranges (the test above)
+                    if (k, m) in ((0, 0), (4, 4)):
+                        continue  # two zeroings, two integrations: disjoint ranges (the test above)
                     if not (ordered(t, k, u, m) or ordered(u, m, t, k)) and mine & theirs:
                         clashes.append((t, k, u, m))
     return clashes

@@ -482,3 +482,24 @@ def launch_add_reactions(state, model, react, *, slices, chunk, halt, dim, start
     fr, tr, rr, lr = react
     launch(add_reactions_kernel, dim, model.device, f=state.f, tq=state.torque, roll=state.rolling, load=state.load,
            fr=fr, tr=tr, rr=rr, lr=lr, slices=slices, n_items=end, offset=start, chunk=chunk, halt=halt)
+
+
+@wp.kernel
+def zero_sums_kernel(f: wp.array(dtype=wp.vec3), tq: wp.array(dtype=wp.vec3), roll: wp.array(dtype=float),
+                     load: wp.array(dtype=float), order: wp.array(dtype=int), n_items: int, offset: int, chunk: int):
+    """The force, torque, rolling and load sums of the particles order[offset:n_items] set to zero (the slab
+    step's threads each zero the slabs they add to first, dem_warp.slabs; regardless of the halt flag, as
+    ``zero_()``)."""
+    tid = wp.tid()
+    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        i = order[t]
+        f[i] = wp.vec3(0.0)
+        tq[i] = wp.vec3(0.0)
+        roll[i] = 0.0
+        load[i] = 0.0
+
+
+def launch_zero_sums(state, model, *, order, chunk, dim, start, end):
+    """zero_sums_kernel over order[start:end]: state.f, torque, rolling and load of those particles zeroed."""
+    launch(zero_sums_kernel, dim, model.device, f=state.f, tq=state.torque, roll=state.rolling, load=state.load,
+           order=order, n_items=end, offset=start, chunk=chunk)
