@@ -7,7 +7,7 @@ On the bench bed (bench_bed.build, the same bed as benchmarks/liggghts/), in one
    round: wall time and process CPU time per step (medians of ``--rounds`` blocks of ``--steps``);
 2. its overhead: the same T-thread step (and the one-thread one) with the halt flag raised, so that every kernel returns at once --
    what is left is the step's Python, its launches and the crew's hand-offs;
-3. its imbalance: each thread's run (dem_warp.slabs: its even, inner and boundary slabs, its integration),
+3. its imbalance: each thread's run (dem_warp.slabs: its zeroing, even, inner and boundary slabs, its integration),
    each segment of every run timed alone, one after another: the threads meet once, at the end of the step,
    so the step lasts as long as the longest run: max - mean over the threads of their runs' sums.
 
@@ -113,7 +113,8 @@ def main(argv=None):
                     ("Python, launches, hand-offs (halted step)", overhead),
                     ("contention (the remainder: threads slowing each other)", contention)):
         print(f"| {name} | {v * 1e3:.3f} | {v / wT:.0%} |")
-    print(f"segments alone [ms], (even, inner, boundary, integration) x thread: {np.round(shares * 1e3, 3).tolist()}")
+    print("segments alone [ms], (zeroing + even, inner, boundary, integration) x thread: "
+          f"{np.round(shares * 1e3, 3).tolist()}")
     print(f"one thread against the serial step (graphs): slab {w1 * 1e3:.3f} ms, serial {ws * 1e3:.3f} ms "
           f"({ws / w1:.2f}x); the slab step's halted step on one thread {over1 * 1e3:.3f} ms "
           f"({over1 / w1:.0%} of its step); {T} threads {ws / wT:.2f}x the serial step")

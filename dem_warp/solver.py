@@ -413,7 +413,7 @@ class Solver:
 
     def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt, in_turn=None):
         """One slab step's launches: every thread's run (dem_warp.slabs) at once, on the crew.  ``in_turn(task,
-        n)``: instead, each segment of the runs (even, inner, boundary, integration) as a stage, its tasks
+        n)``: instead, each segment of the runs (zeroing + even, inner, boundary, integration) as a stage, its tasks
         task(0) .. task(n - 1) run by ``in_turn`` (benchmarks/thread_budget.py runs and times them one after
         another)."""
         fan_out = self._fan_out
