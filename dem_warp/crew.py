@@ -1,7 +1,7 @@
 """Dedicated worker threads of the threaded CPU step (``Solver(threads=N)``): task k of every stage on worker k.
 
-A stage of the slab step (dem_warp.slabs) is N tasks, one a thread, each a few recorded kernel launches
-(Warp's CPU launch releases the GIL, so they run at once).  A ``ThreadPoolExecutor`` hands task k to
+A stage of the slab step (dem_warp.slabs: the threads' runs of slabs, one stage a step) is N tasks, one a
+thread, each a few recorded kernel launches (Warp's CPU launch releases the GIL, so they run at once).  A ``ThreadPoolExecutor`` hands task k to
 whichever of its idle workers wakes first, so the same slab's work moves between threads -- and with them
 between cores and their caches -- from stage to stage; a crew keeps task k on its own thread, woken by an
 event of its own.  Measured on the project's 2-core machine (BENCHMARKS.md, 'Where it stands'): the slab
