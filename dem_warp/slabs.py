@@ -31,9 +31,10 @@ work of the threads beside it -- which they ran first.  Slab u is complete,
 and read by nobody else this step, once work(u - 1) and work(u) have run: the
 thread of the odd one of them (u if u is odd, else u - 1; slab 0 with slab 1)
 integrates it at the end of its run.  Likewise the thread of the even one
-zeroes slab u's force sums before its even work: nobody adds to them before.  A bond whose ends lie more than one slab
-apart (a bond stretched past a slab's width) runs after every thread, alone,
-and the integration then is a stage of its own.  The walls' and probes' sums
+zeroes slab u's force sums before its even work: nobody adds to them before.
+A bond whose ends lie more than one slab apart (a bond stretched past a
+slab's width) runs after every thread, alone, and the integration then is a
+stage of its own.  The walls' and probes' sums
 go to one row per slab, added in slab order after the threads.
 
     s = schedule(slab, bond_pairs, threads, rows)
