@@ -153,16 +153,14 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows
             p_at += np_
             b_at += nb
         segments.append(row)
-    # slab u is integrated by the thread of the odd one of u - 1, u (slab 0 with slab 1)
-    odd_of = np.array([u if u % 2 else max(u - 1, 0) for u in range(n_slab)])
-    if n_slab > 1:
-        odd_of[0] = 1
-    integrator = owner[odd_of]
-    ends = np.searchsorted(integrator, np.arange(threads + 1), side="left")  # thread t: slabs ends[t]:ends[t+1]
-    integrate = [(int(pstart[ends[t]]), int(pstart[ends[t + 1]])) for t in range(threads)]
-    zeroer = owner[np.arange(n_slab) - np.arange(n_slab) % 2]  # slab u: the thread of the even one of u - 1, u
-    ends = np.searchsorted(zeroer, np.arange(threads + 1), side="left")
-    zero = [(int(pstart[ends[t]]), int(pstart[ends[t + 1]])) for t in range(threads)]
+    def by_thread(of):  # thread t: the slabs u with of[u] == t (non-decreasing: contiguous), as a slice of by_slab
+        ends = np.searchsorted(of, np.arange(threads + 1), side="left")
+        return [(int(pstart[ends[t]]), int(pstart[ends[t + 1]])) for t in range(threads)]
+    u = np.arange(n_slab)
+    odd = u - 1 + u % 2  # slab u is integrated by the thread of the odd one of u - 1, u (slab 0 with slab 1) ...
+    odd[0] = min(1, n_slab - 1)
+    integrate = by_thread(owner[odd])
+    zero = by_thread(owner[u - u % 2])  # ... and zeroed by the thread of the even one
     empty = [np.zeros(0, np.int64)]
     bonds = np.concatenate(bparts + [far] + empty).astype(np.int32)
     particles = np.concatenate(parts + empty).astype(np.int32)
