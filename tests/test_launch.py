@@ -30,13 +30,13 @@ def test_launch_refuses_missing_and_unknown_arguments(device):
 
 def test_force_kernel_launch_bounds_follow_the_environment():
     """DEM_WARP_FORCE_BLOCKS=N asks CUDA for N resident blocks of 256 (__launch_bounds__(256, N)) on the force
-    kernel, for timing it on a card (benchmarks/gpu_session.sh bounds); unset or 0, no bounds.  A bad value is
-    an error naming the variable.  (Each case in a fresh interpreter: the option is read at import.)"""
+    kernel, for timing it on a card (benchmarks/gpu_session.sh bounds); unset, the measured fastest, 3; 0, no
+    bounds.  A bad value is an error naming the variable.  (Each case in a fresh interpreter: the option is read at import.)"""
     import subprocess
     import sys
     code = ("import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; "
             "print(F.force_kernel_for(0, False, True, True).options.get('launch_bounds'))")
-    for value, expected in (("2", "(256, 2)"), ("0", "None"), (None, "None")):
+    for value, expected in (("2", "(256, 2)"), ("0", "None"), (None, "(256, 3)")):
         env = {k: v for k, v in __import__("os").environ.items() if k != "DEM_WARP_FORCE_BLOCKS"}
         if value is not None:
             env["DEM_WARP_FORCE_BLOCKS"] = value
@@ -63,14 +63,14 @@ def test_force_kernel_variants_and_their_contract():
 
 
 def test_cuda_plates_follow_the_environment():
-    """DEM_WARP_CUDA_PLATES=1 puts a plate's plane into CUDA's force kernel (benchmarks/gpu_session.sh plates);
-    unset or 0 leaves it out; another value is an error naming the variable (read at import: a fresh
+    """DEM_WARP_CUDA_PLATES=1 (or unset: the default, measured faster) puts a plate's plane into CUDA's force
+    kernel (benchmarks/gpu_session.sh plates); 0 leaves it out; another value is an error naming the variable (read at import: a fresh
     interpreter each)."""
     import os
     import subprocess
     import sys
     code = "import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; print(F.CUDA_PLATES)"
-    for value, expected in (("1", "True"), ("0", "False"), (None, "False")):
+    for value, expected in (("1", "True"), ("0", "False"), (None, "True")):
         env = {k: v for k, v in os.environ.items() if k != "DEM_WARP_CUDA_PLATES"}
         if value is not None:
             env["DEM_WARP_CUDA_PLATES"] = value
@@ -82,14 +82,15 @@ def test_cuda_plates_follow_the_environment():
 
 
 def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_only_when_asked(monkeypatch):
-    """force_variant compiles a plate's plane into the CPU's force kernel; CUDA's leaves it out (its registers:
-    forces.CUDA_PLATES) unless DEM_WARP_CUDA_PLATES=1 asks for it."""
+    """force_variant compiles a plate's plane into the CPU's force kernel; CUDA's too by default, and leaves it
+    out when forces.CUDA_PLATES is off (DEM_WARP_CUDA_PLATES=0)."""
     from dem_warp.kernels import forces as F
     probes = K.Probes()
     probes.count = 0
     assert F.force_variant(1, probes, 1, device="cpu") is K.force_kernel_for(1, False, False, False, True, True)
     assert F.force_variant(1, probes, 1, device="cpu") is not K.force_kernel_for(1, False, False, False, True, False)
     if wp.is_cuda_available():
+        monkeypatch.setattr(F, "CUDA_PLATES", False)
         assert F.force_variant(0, probes, 1, device="cuda:0") is K.force_kernel_for(0, False, False, False, True, False)
         monkeypatch.setattr(F, "CUDA_PLATES", True)
         assert F.force_variant(0, probes, 1, device="cuda:0") is K.force_kernel_for(0, False, False, False, True, True)

@@ -16,7 +16,7 @@ R = 0.01  # particle radius [m]
 
 @pytest.fixture(autouse=True)
 def plates_on_cuda_too(monkeypatch):
-    """The plane's path on every device under test (CUDA's force kernel leaves it out by default:
+    """The plane's path on every device under test (CUDA's default too, unless DEM_WARP_CUDA_PLATES=0:
     forces.CUDA_PLATES)."""
     from dem_warp.kernels import forces
     monkeypatch.setattr(forces, "CUDA_PLATES", True)

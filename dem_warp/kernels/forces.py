@@ -255,7 +255,7 @@ def bond_forces(i: int, xi: wp.vec3, ri: float, x: wp.array(dtype=wp.vec3), part
 
 
 def _force_blocks() -> int:
-    text = os.environ.get("DEM_WARP_FORCE_BLOCKS", "0").strip() or "0"
+    text = os.environ.get("DEM_WARP_FORCE_BLOCKS", "3").strip() or "3"
     if not text.isdigit():
         from ..errors import ConfigError
         raise ConfigError("DEM_WARP_FORCE_BLOCKS", text, "a whole number of blocks of 256 per SM (0: no bounds)")
@@ -265,9 +265,11 @@ def _force_blocks() -> int:
 FORCE_BLOCKS_PER_SM = _force_blocks()
 """CUDA: the force kernel's minimum resident blocks of 256 per SM asked of the compiler (__launch_bounds__
 (256, N): it budgets registers, spilling if need be); 0, the compiler's choice (the generic kernel
-158 registers on sm_90, one block an SM; its variants 104-152: benchmarks/kernel_resources.py).  Read at
-import, from DEM_WARP_FORCE_BLOCKS, so that a benchmark can time both (benchmarks/gpu_session.sh bounds); no
-effect on the CPU or on results."""
+158 registers on sm_90, one block an SM; its variants 104-152: benchmarks/kernel_resources.py).  Default 3,
+the fastest measured: the 1 M bench on an H200 (2026-12-23, BENCHMARKS.md) 2.28e9 / 1.65e9 particle-steps/s
+unbonded / bonded at 3 against 1.98e9 / 1.46e9 at 0 and at 2; the full-scale study run (probes) the same at 0
+and 3.  Read at import, from DEM_WARP_FORCE_BLOCKS (0 for the compiler's choice), so that a benchmark can time
+each (benchmarks/gpu_session.sh bounds); no effect on the CPU or on results."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -400,7 +402,7 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
 
 
 def _cuda_plates() -> bool:
-    text = os.environ.get("DEM_WARP_CUDA_PLATES", "0").strip() or "0"
+    text = os.environ.get("DEM_WARP_CUDA_PLATES", "1").strip() or "1"
     if text not in ("0", "1"):
         from ..errors import ConfigError
         raise ConfigError("DEM_WARP_CUDA_PLATES", text, "0 (a plate's contacts by the BVH query on CUDA) or 1 (by its plane)")
@@ -409,11 +411,12 @@ def _cuda_plates() -> bool:
 
 CUDA_PLATES = _cuda_plates()
 """Whether the CUDA force kernel takes a plate's contacts by its face's plane, as the CPU's does (read at
-import from DEM_WARP_CUDA_PLATES, default 0).  The plane's code takes the CUDA variants from 104-106 registers
-to 122-124 without probes, from 126-134 to 149-152 with them (sm_90, benchmarks/kernel_resources.py; the probe
-variant without the bond check from 16 resident warps an SM to 8), and has not been timed on a GPU: until it
-is (benchmarks/gpu_session.sh plates), CUDA keeps the BVH query.  Both give the same closest point to
-float64 rounding (tests/test_plate_walls.py)."""
+import from DEM_WARP_CUDA_PLATES: 1, the default, or 0 for every wall contact by the BVH query).  The plane's
+code takes the CUDA variants from 104-106 registers to 122-124 without probes, from 126-134 to 149-152 with them
+(sm_90, benchmarks/kernel_resources.py), and is faster all the same: the 1 M bench on an H200 (2026-12-23,
+paired rounds, BENCHMARKS.md) 2.04e9 / 1.51e9 particle-steps/s unbonded / bonded against the query's 1.97e9 /
+1.46e9 (+3 %), and level with it under the default launch bounds (2.29e9 / 1.65e9 against 2.28e9 / 1.65e9).
+Both give the same closest point to float64 rounding (tests/test_plate_walls.py)."""
 
 
 def force_variant(half: int, probes, contact_bonded: int, react: bool = False, contact_load: bool = True,
