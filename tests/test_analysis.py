@@ -205,6 +205,20 @@ def test_report_writes_gradients_between_neighbouring_levels(tmp_path):
     assert len(fr) == 6 and set(fr.units) == {"Pa/Hz"}
 
 
+def test_report_of_runs_without_snapshots_has_an_empty_angle_table_with_its_header(tmp_path):
+    """diffusion_angles.csv needs snapshots (a run kept slim has none): the table then has no rows but its
+    header, so pandas and xarray readers take it (it was a zero-byte file that read_csv refuses)."""
+    import pandas as pd
+
+    from dem_warp.analysis.report import analyze_runs
+    f = tmp_path / "slim.nc"
+    synthetic_run(peak=lambda d: 1e5 * np.exp(-8.0 * d)).to_netcdf(f)
+    analyze_runs([f], tmp_path / "report", log=lambda m: None)
+    ang = pd.read_csv(tmp_path / "report" / "diffusion_angles.csv")
+    assert len(ang) == 0
+    assert {"run", "vertical_angle_deg", "horizontal_angle_deg", "vertical_added_angle_deg"} <= set(ang.columns)
+
+
 def test_open_runs_indexed_by_the_factors(tmp_path):
     """open_runs(..., by_factors=True): the runs of a design selected by factor level, lazily."""
     files = []

@@ -294,7 +294,13 @@ def analyze_runs(files, out_dir, *, cutoff=5e3, terms=2, cycles=5, spectrum_dist
                 row[f"{plane}_angle_deg"] = np.nan
                 row[f"{plane}_note"] = str(e)
         angles.append(row)
-    pd.DataFrame(angles).to_csv(out / "diffusion_angles.csv", index=False)
+    # one row a run with snapshots; the header always (a design without snapshots gives an empty table, not an
+    # empty file that no CSV reader takes)
+    cols = ["run", "snapshot_phase"] + [f"{p}_{k}" for k in ("added_angle_deg", "angle_deg") for p in ("vertical",
+                                                                                                     "horizontal")]
+    table = pd.DataFrame(angles)
+    table.reindex(columns=cols + [c for c in table.columns if c not in cols]).to_csv(out / "diffusion_angles.csv",
+                                                                                      index=False)
     (out / "summary.json").write_text(json.dumps({"runs": [str(f) for f in files], "cutoff_Pa": cutoff, "terms": terms,
                                                   "cycles": cycles, "incomplete": incomplete}, indent=2))
     log(f"analyze: wrote tables and figures to {out}")
