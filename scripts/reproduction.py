@@ -84,6 +84,9 @@ def variants(cfg) -> dict:
                          ["soil.bonds.critical_normal_stress=1.75e5", "soil.bonds.critical_shear_stress=1.75e5"]),
         "strength150k": ("breakable bonds: critical stresses 150 kPa",
                          ["soil.bonds.critical_normal_stress=1.5e5", "soil.bonds.critical_shear_stress=1.5e5"]),
+        **{f"strength{k}k": (f"breakable bonds: critical stresses {k} kPa (the full scene's far field between 200 and "
+                             "500 kPa)", [f"soil.bonds.critical_normal_stress={k}e3",
+                                          f"soil.bonds.critical_shear_stress={k}e3"]) for k in (250, 300, 350, 400)},
         "contactoff": ("Hertz-Mindlin off between bonded particles while their bond holds",
                        ["soil.bonds.contact_while_bonded=false"]),
     }
