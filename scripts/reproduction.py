@@ -270,21 +270,28 @@ def figures(cfg, rows, out: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     out.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(9, 5))
-    for r in rows:
-        if r["name"].startswith("sensor"):
-            continue
-        d = sorted(r["peaks_kPa"])
-        ax.plot(d, [r["peaks_kPa"][k] for k in d], "o-", ms=3, lw=1,
-                label=f"{r['variant']} (board force {r['board_force_N']:.0f} N)")
-    ax.axhline(5.0, color="k", ls="--", lw=0.8, label="cut-off 5 kPa")
-    ax.axvline(466, color="r", ls=":", lw=1, label="the study: 5 kPa at ~466 mm (level 0)")
-    ax.set_yscale("log")
-    ax.set_xlabel("vibration distance L [mm]")
-    ax.set_ylabel("peak pressure [kPa] (mean of five cycles' maxima)")
-    ax.set_title(f"{cfg.name}: level 0 (A = {cfg.board.amplitude * 1e3:g} mm, f = {cfg.board.frequency:g} Hz, "
-                 f"H_s = {cfg.soil.depth * 1e3:g} mm), probes only, by modelling variant", fontsize=9)
-    ax.legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    curves = [r for r in rows if not r["name"].startswith("sensor")]
+    strength = sorted((r for r in curves if r["name"].startswith("strength")),
+                      key=lambda r: float(r["name"].removeprefix("strength").removesuffix("k")))
+    others = [r for r in curves if r not in strength]
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5), sharey=True)
+    panels = ((axes[0], strength, plt.cm.viridis(np.linspace(0.0, 0.9, max(len(strength), 1))),
+               "breakable bonds: critical stresses (the study's 56.5 MPa: 'base')"),
+              (axes[1], others, plt.cm.tab10(np.arange(len(others)) % 10), "the other variants"))
+    for ax, group, colours, title in panels:
+        for r, c in zip(group, colours):
+            d = sorted(r["peaks_kPa"])
+            ax.plot(d, [r["peaks_kPa"][k] for k in d], "o-", ms=3, lw=1, color=c,
+                    label=f"{r['variant']} (board force {r['board_force_N']:.0f} N)")
+        ax.axhline(5.0, color="k", ls="--", lw=0.8, label="cut-off 5 kPa")
+        ax.axvline(466, color="r", ls=":", lw=1, label="the study: 5 kPa at ~466 mm (level 0)")
+        ax.set_yscale("log")
+        ax.set_xlabel("vibration distance L [mm]")
+        ax.set_title(title, fontsize=9)
+        ax.legend(fontsize=6.5, loc="upper right")
+    axes[0].set_ylabel("peak pressure [kPa] (mean of five cycles' maxima)")
+    fig.suptitle(f"{cfg.name}: level 0 (A = {cfg.board.amplitude * 1e3:g} mm, f = {cfg.board.frequency:g} Hz, "
+                 f"H_s = {cfg.soil.depth * 1e3:g} mm), probes only, by modelling variant", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "attenuation.png", dpi=130, bbox_inches="tight")
     plt.close(fig)
