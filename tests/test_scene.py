@@ -119,6 +119,34 @@ def test_stl_round_trip(tmp_path):
     np.testing.assert_allclose(np.sort(a[0], 0), np.sort(b[0], 0), atol=1e-7)
 
 
+def test_the_calibrated_study_option_changes_only_its_four_keys():
+    """scenes/options/study-calibrated.toml (docs/reproduction.md, 'What is decided'), applied to the study's
+    scene as `--set-file` does: bonds that break at 300 kPa in tension and in shear (sigma_c = tau_c = 3e5 Pa),
+    the sensor read over its whole surface, its own output folder -- and nothing else of the study's scene
+    changed (the same dotted-key comparison a run's resume uses)."""
+    import json
+
+    from dem_warp.scene import load_scene, load_set_file
+    from scenes import ROOT
+    study = load_scene(ROOT / "scenes" / "study.toml")
+    opts = load_set_file(ROOT / "scenes" / "options" / "study-calibrated.toml")
+    cal = load_scene(ROOT / "scenes" / "study.toml", overrides=opts)
+    assert cal.soil.bonds.critical_normal_stress == 3.0e5 and cal.soil.bonds.critical_shear_stress == 3.0e5
+    assert cal.sensor.reading == "surface" and study.sensor.reading == "face"
+    assert cal.output.dir != study.output.dir
+
+    def flat(d, prefix=""):
+        for k, v in d.items():
+            if isinstance(v, dict):
+                yield from flat(v, f"{prefix}{k}.")
+            else:
+                yield f"{prefix}{k}", v
+    a, b = dict(flat(json.loads(study.to_json()))), dict(flat(json.loads(cal.to_json())))
+    changed = {k for k in a.keys() | b.keys() if a.get(k) != b.get(k) and k != "source"}
+    assert changed == {"soil.bonds.critical_normal_stress", "soil.bonds.critical_shear_stress", "sensor.reading",
+                       "output.dir"}
+
+
 def test_the_coarse_study_scene_is_the_study_scaled_to_8_mm():
     """scenes/study_coarse.toml (docs/reproduction.md): the study's bin, board, materials and interactions;
     the radius and the bond radius doubled, the bond stiffness per area halved (modulus ~ S R kept), the
