@@ -17,14 +17,15 @@
 # sensor: the level-0 condition with a free sensor (sensor.motion = free) at 250, 100, 400 mm
 # variants: the level-0 condition, probes only, with bonds at 1.05 R, at 1.00 R (formed on the first's relaxed
 #           bed: factory.relaxed_donor) and with the contacts off while bonded (its own bonded relaxation)
-# sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 30 mm, two more bed seeds)
+# sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 25 mm, two more bed seeds)
+# calibrated: the design with the calibrated option (docs/reproduction.md) into runs/study_calibrated
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
 #         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
 # plates: the 1 M bench with a plate's contacts by its plane and by the BVH query (DEM_WARP_CUDA_PLATES=1 / 0), twice
 # order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
 #        needs the settled stage, which `design` leaves in prepared/)
-# Next session, in this order (docs/gpu.md): check2, repro (REPRO_T), design x3 (all 13 afresh: the rolling-friction fix), stab, sens, profile
+# Next session, in order (docs/gpu.md): check3, calibrated (the design with scenes/options/study-calibrated.toml), sens, profile, stab
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
@@ -48,6 +49,12 @@ study() {  # $1: extra --set overrides for a shorter run
 quick() {
   ( time timeout "${1:-120}" python3 -m dem_warp.cli run scenes/quickstart.toml --device cuda:0 --no-progress \
     --out "$OUT/quick_cuda.nc" ) 2>&1 | filt | tee "$OUT/quick_cuda.log" | tail -5
+}
+pack() {  # $1: folder of run files, $2: name, $3: run kept whole -- slim tar, xz, split in 15 MB parts into $OUT
+  local t; t=$(mktemp -d)
+  python3 benchmarks/pack_runs.py "$1"/*.nc --out "$t" --tar "$2_slim.tar" ${3:+--keep $3} 2>&1 | tail -1
+  (cd "$t" && tar -cf - . | xz -T0 -6 | split -b 15M -d - "$OUT/$2.tar.xz.")
+  ls -la "$OUT" | tail -n +2
 }
 SHORT="--set prepare.settle_time=0.3 --set time.duration=0.2 --set output.snapshot_cycle=1 --set output.snapshot_phases=[0.0,0.25]"
 case "${1:-all}" in
@@ -96,17 +103,20 @@ case "${1:-all}" in
   design)  # $DESIGN_SET: overrides (e.g. the dt); $DESIGN_T: time cap [s]
        ( time timeout "${DESIGN_T:-480}" python3 -m dem_warp.cli sweep scenes/study.toml --device cuda:0 --no-progress \
            --resume ${DESIGN_SET:-} ) 2>&1 | filt | tee "$OUT/design.log" | tail -40
-       ls -la runs/study prepared | tee -a "$OUT/design.log"
-       # run files without snapshots in one tar, the level-0 run whole (8 files of 16 MB come back at most)
-       python3 benchmarks/pack_runs.py runs/study/*.nc --out "$OUT" --keep A10mm_f11Hz_H300mm 2>&1 | tail -1 ;;
+       D=${DESIGN_DIR:-runs/study}; ls -la "$D" prepared | tee -a "$OUT/design.log"
+       # run files without snapshots in one tar, the level-0 run whole, xz'd and split under the 16 MB a file
+       pack "$D" design A10mm_f11Hz_H300mm ;;
+  calibrated)  # the design with the model docs/reproduction.md calibrated (its own runs/study_calibrated)
+       DESIGN_SET="--set-file scenes/options/study-calibrated.toml" DESIGN_DIR=runs/study_calibrated OUT=$OUT \
+         bash "$0" design ;;
   sens)  # the sensitivity runs of the level-0 condition (docs/results.md), each its own file; $SENS_T: time cap [s]
        R="python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --set output.snapshot_cycle=-1"
        ( time timeout "${SENS_T:-480}" bash -c "mkdir -p runs/sens
            $R --set time.dt=2.0e-5 --out runs/sens/level0_dt2.0e-5.nc --resume
-           $R --set probes.radius=0.03 --out runs/sens/level0_probe30mm.nc --resume
+           $R --set probes.radius=0.025 --out runs/sens/level0_probe25mm.nc --resume
            $R --set prepare.seed=2 --out runs/sens/level0_seed2.nc --resume
            $R --set prepare.seed=3 --out runs/sens/level0_seed3.nc --resume" ) 2>&1 | filt | tee "$OUT/sens.log" | tail -40
-       python3 benchmarks/pack_runs.py runs/sens/*.nc --out "$OUT" --tar sens_slim.tar 2>&1 | tail -1 ;;
+       pack runs/sens sens ;;
   sensor)  # the level-0 condition with a free physical sensor at the bench distances (docs/stiffness.md); $SENSOR_T
        R="python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --set output.snapshot_cycle=-1 --set sensor.motion=free"
        ( time timeout "${SENSOR_T:-480}" bash -c "mkdir -p runs/sensor
@@ -128,8 +138,7 @@ case "${1:-all}" in
            --set time.duration=0.6 --set output.snapshot_cycle=5 \
            --only ${REPRO:-base strength20k nobonds strength50k studydt strength10k fillbonds strength500k} ) 2>&1 \
          | filt | grep -v "steps/s" | tee "$OUT/repro.log" | tail -30
-       python3 benchmarks/pack_runs.py runs/reproduction/soil-vibration-study/*.nc --out "$OUT" --tar repro_slim.tar \
-         2>&1 | tail -1 ;;
+       pack runs/reproduction/soil-vibration-study repro ;;
   stab)  # where the full-scale bonded bed becomes unstable, against its bond bound (docs/scene.md)
        timeout "${STAB_T:-400}" python3 scripts/stability_scan.py scenes/study.toml --device cuda:0 \
          --factors 0.8 0.88 1.0 1.05 1.1 1.25 --steps 4000 2>&1 | filt | tee "$OUT/stab.txt" | tail -12 ;;
