@@ -1,5 +1,6 @@
 """Particle numbering against step speed on a real bed: the order a bed was filled in against the cell
-order of broadphase.spatial_order, the same particles, bonds formed afresh in each numbering.
+order of broadphase.spatial_order and a random permutation, the same particles, bonds formed afresh in each
+numbering.
 
     python benchmarks/bench_order.py --bed prepared/soil-vibration-study-depth300mm-settled-KEY.nc \
         --scene scenes/study.toml --steps 20 --threads 1 2
@@ -58,7 +59,8 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", nargs="+", default=["0"], help="Solver(threads=...) values; 0 the serial step")
-    ap.add_argument("--orders", nargs="+", default=["file", "cells", "morton"])
+    ap.add_argument("--orders", nargs="+", default=["file", "cells", "morton"],
+                    help="file (the bed's own), cells / morton (broadphase.spatial_order), shuffled (a random permutation)")
     a = ap.parse_args(argv)
     wp.init()
     cfg = load_scene(a.scene)
@@ -69,7 +71,12 @@ def main(argv=None):
     print("| order | threads | median neighbour index gap | particles | bonds | s / block | particle-steps/s |")
     print("|---|---|---|---|---|---|---|")
     for o in a.orders:
-        order = np.arange(len(x)) if o == "file" else spatial_order(x, 2.0 * float(r.max()), o)
+        if o == "file":
+            order = np.arange(len(x))
+        elif o == "shuffled":  # a bed built through the API in an arbitrary order (issue 39)
+            order = np.random.default_rng(0).permutation(len(x))
+        else:
+            order = spatial_order(x, 2.0 * float(r.max()), o)
         gap = neighbour_gap(x, order, r)
         for t in a.threads:
             th = None if t == "0" else (t if t == "auto" else int(t))
