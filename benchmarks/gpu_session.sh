@@ -151,7 +151,7 @@ case "${1:-all}" in
            --steps 300 --repeat 3 --warmup 30 2>&1 | filt | sed "s/^/blocks=$b  /" | tee -a "$OUT/bounds_gpu.txt"
        done ;;
   plates)  # a plate's contacts by its plane (the CPU's default) against the BVH query (CUDA's default):
-           # 122-124 registers against 104-106 (benchmarks/kernel_resources.py); forces.CUDA_PLATES
+           # 122-124 registers against 104-106 (benchmarks/kernel_resources.py); kernels.forces.ForceOptions.plates
        for p in 0 1 0 1; do
          DEM_WARP_CUDA_PLATES=$p timeout "${PLATES_T:-100}" python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 \
            --steps 300 --repeat 3 --warmup 30 2>&1 | filt | sed "s/^/plates=$p  /" | tee -a "$OUT/plates_gpu.txt"

@@ -60,8 +60,13 @@ class Solver:
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
                  skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
-                 graph: bool | None = None, threads: int | str | None = None, slices: int = 8, layout: str = "slab"):
+                 graph: bool | None = None, threads: int | str | None = None, slices: int = 8, layout: str = "slab",
+                 force_options: K.ForceOptions | None = None):
         self.model = model
+        self.force_options = force_options if force_options is not None else K.options_from_environment()
+        """How CUDA compiles the force kernel (kernels.forces.ForceOptions: launch bounds, a plate by its plane);
+        default: the measured fastest, with the environment's overrides (options_from_environment).  No
+        effect on the CPU or on results."""
         dt_r = model.rayleigh_time_step()
         if dt is None:
             if rayleigh_fraction is None:
@@ -251,7 +256,7 @@ class Solver:
                         K.launch_forces(state, m, contacts, b, self._slab_probes, dt=self.dt, use_bonds=0,
                                         contact_bonded=contact_bonded, half=2, chunk=self.chunk, halt=halt,
                                         dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls,
-                                        order=porder, contact_load=self.contact_load)
+                                        order=porder, contact_load=self.contact_load, options=self.force_options)
                 per.append(cmds)
             per[0] = zero + per[0]  # zeroing, then the even segment
             plan["tasks"].append(per)
@@ -384,7 +389,7 @@ class Solver:
                                       contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half,
                                       chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
                                       end=int(cut[k + 1]), walls=self._slice_walls[k],
-                                      react=tuple(a[k] for a in react) if react else None))
+                                      react=tuple(a[k] for a in react) if react else None, options=self.force_options))
         if react:
             run(lambda k: K.launch_add_reactions(state, m, react, slices=S, chunk=self.chunk, halt=halt,
                                                  dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
@@ -522,7 +527,8 @@ class Solver:
         # the step's force kernel is made per configuration, each its own module: load it before the capture
         # (a module loaded inside a capture needs a CUDA 12.3+ driver)
         K.force_variant(self.half, self.probes, int(self.contact_while_bonded or b.count == 0),
-                        contact_load=self.contact_load, device=self.model.device).module.load(self.model.device)
+                        contact_load=self.contact_load, device=self.model.device,
+                        options=self.force_options).module.load(self.model.device)
         try:
             with wp.ScopedCapture(device=self.model.device, force_module_load=False) as cap:
                 for _ in range(steps):
@@ -553,7 +559,7 @@ class Solver:
                            dim=self._dim(b.count), contact_load=self.contact_load)
         K.launch_forces(state, m, contacts, b, self.probes, dt=self.dt, use_bonds=int(b.count > 0 and not self.half),
                         contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half, chunk=self.chunk,
-                        halt=halt, dim=self._dim(n), contact_load=self.contact_load)
+                        halt=halt, dim=self._dim(n), contact_load=self.contact_load, options=self.force_options)
         K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
                            dim=self._dim(n))
         if m.free_walls:

@@ -31,11 +31,13 @@ def test_launch_refuses_missing_and_unknown_arguments(device):
 def test_force_kernel_launch_bounds_follow_the_environment():
     """DEM_WARP_FORCE_BLOCKS=N asks CUDA for N resident blocks of 256 (__launch_bounds__(256, N)) on the force
     kernel, for timing it on a card (benchmarks/gpu_session.sh bounds); unset, the measured fastest, 3; 0, no
-    bounds.  A bad value is an error naming the variable.  (Each case in a fresh interpreter: the option is read at import.)"""
+    bounds.  A bad value is an error naming the variable.  (Each case in a fresh interpreter: the environment
+    is read once, on first use, by options_from_environment.)"""
     import subprocess
     import sys
     code = ("import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; "
-            "print(F.force_kernel_for(0, False, True, True).options.get('launch_bounds'))")
+            "o = F.options_from_environment(); "
+            "print(F.force_kernel_for(0, False, True, True, blocks=o.blocks).options.get('launch_bounds'))")
     for value, expected in (("2", "(256, 2)"), ("0", "None"), (None, "(256, 3)")):
         env = {k: v for k, v in __import__("os").environ.items() if k != "DEM_WARP_FORCE_BLOCKS"}
         if value is not None:
@@ -45,6 +47,33 @@ def test_force_kernel_launch_bounds_follow_the_environment():
     env = dict(__import__("os").environ, DEM_WARP_FORCE_BLOCKS="two")
     bad = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert bad.returncode != 0 and "DEM_WARP_FORCE_BLOCKS" in bad.stderr
+
+
+def test_force_options_are_a_solver_option_and_nothing_is_read_at_import(monkeypatch):
+    """Solver(force_options=ForceOptions(...)) is what its launches use; without it the Solver takes
+    options_from_environment() (the one place DEM_WARP_FORCE_BLOCKS / DEM_WARP_CUDA_PLATES are read, on first
+    use: importing the kernels reads neither).  Bad blocks are refused by name."""
+    import subprocess
+    import sys
+
+    from dem_warp.kernels import forces as F
+    code = ("import os, warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; "
+            "os.environ['DEM_WARP_CUDA_PLATES'] = '0'; print(F.options_from_environment())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={k: v for k, v in __import__("os").environ.items() if not k.startswith("DEM_WARP_")})
+    assert out.stdout.strip().splitlines()[-1] == "ForceOptions(blocks=3, plates=False)"  # set after the import
+    import dem_warp as dw
+    from dem_warp.errors import ConfigError
+    from helpers import builder
+    b = builder({"s": (2600.0, 1.0e7, 0.3)}, {("s", "s"): (0.4, 0.4, 0.1)})
+    b.add_particles(np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]), 0.004, "s")
+    model = b.finalize("cpu")
+    chosen = F.ForceOptions(blocks=0, plates=False)
+    assert dw.Solver(model, dt=1e-6, force_options=chosen).force_options is chosen
+    monkeypatch.setattr(K, "options_from_environment", lambda: F.ForceOptions(blocks=2, plates=False))
+    assert dw.Solver(model, dt=1e-6).force_options == F.ForceOptions(blocks=2, plates=False)
+    with pytest.raises(ConfigError, match="ForceOptions.blocks"):
+        F.ForceOptions(blocks=-1)
 
 
 def test_force_kernel_variants_and_their_contract():
@@ -64,12 +93,13 @@ def test_force_kernel_variants_and_their_contract():
 
 def test_cuda_plates_follow_the_environment():
     """DEM_WARP_CUDA_PLATES=1 (or unset: the default, measured faster) puts a plate's plane into CUDA's force
-    kernel (benchmarks/gpu_session.sh plates); 0 leaves it out; another value is an error naming the variable (read at import: a fresh
-    interpreter each)."""
+    kernel (benchmarks/gpu_session.sh plates); 0 leaves it out; another value is an error naming the variable
+    (a fresh interpreter each: read once, on first use)."""
     import os
     import subprocess
     import sys
-    code = "import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; print(F.CUDA_PLATES)"
+    code = ("import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; "
+            "print(F.options_from_environment().plates)")
     for value, expected in (("1", "True"), ("0", "False"), (None, "True")):
         env = {k: v for k, v in os.environ.items() if k != "DEM_WARP_CUDA_PLATES"}
         if value is not None:
@@ -81,19 +111,22 @@ def test_cuda_plates_follow_the_environment():
     assert bad.returncode != 0 and "DEM_WARP_CUDA_PLATES" in bad.stderr
 
 
-def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_only_when_asked(monkeypatch):
-    """force_variant compiles a plate's plane into the CPU's force kernel; CUDA's too by default, and leaves it
-    out when forces.CUDA_PLATES is off (DEM_WARP_CUDA_PLATES=0)."""
+def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_as_the_options_say():
+    """force_variant compiles a plate's plane, and no launch bounds, into the CPU's force kernel whatever the
+    options; CUDA's takes ForceOptions.plates and .blocks."""
     from dem_warp.kernels import forces as F
     probes = K.Probes()
     probes.count = 0
-    assert F.force_variant(1, probes, 1, device="cpu") is K.force_kernel_for(1, False, False, False, True, True)
+    off = F.ForceOptions(blocks=2, plates=False)
+    assert F.force_variant(1, probes, 1, device="cpu", options=off) is K.force_kernel_for(1, False, False, False, True,
+                                                                                             True, 0)
     assert F.force_variant(1, probes, 1, device="cpu") is not K.force_kernel_for(1, False, False, False, True, False)
     if wp.is_cuda_available():
-        monkeypatch.setattr(F, "CUDA_PLATES", False)
-        assert F.force_variant(0, probes, 1, device="cuda:0") is K.force_kernel_for(0, False, False, False, True, False)
-        monkeypatch.setattr(F, "CUDA_PLATES", True)
-        assert F.force_variant(0, probes, 1, device="cuda:0") is K.force_kernel_for(0, False, False, False, True, True)
+        assert F.force_variant(0, probes, 1, device="cuda:0", options=off) is K.force_kernel_for(
+            0, False, False, False, True, False, 2)
+        on = F.ForceOptions(blocks=3, plates=True)
+        assert F.force_variant(0, probes, 1, device="cuda:0", options=on) is K.force_kernel_for(
+            0, False, False, False, True, True, 3)
 
 
 def test_probes_change_no_particle_bit(device):

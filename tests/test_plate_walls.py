@@ -17,9 +17,10 @@ R = 0.01  # particle radius [m]
 @pytest.fixture(autouse=True)
 def plates_on_cuda_too(monkeypatch):
     """The plane's path on every device under test (CUDA's default too, unless DEM_WARP_CUDA_PLATES=0:
-    forces.CUDA_PLATES)."""
+    forces.ForceOptions.plates): a Solver made without force_options takes these."""
+    from dem_warp import kernels
     from dem_warp.kernels import forces
-    monkeypatch.setattr(forces, "CUDA_PLATES", True)
+    monkeypatch.setattr(kernels, "options_from_environment", lambda: forces.ForceOptions(plates=True))
 
 
 def test_parallelogram_is_found_in_plates_and_not_in_other_meshes(tmp_path):

@@ -17,8 +17,8 @@ Layout (see docs/architecture.md):
 from .bonds import bond_kernel, bonded_pair, launch_bonds
 from .common import (MOTION_FIXED, MOTION_FREE, MOTION_SINE, MOTION_VELOCITY, WALL_SUMS, BondList, NeighborList,
                      Particles, Probes, Walls, launch, nbr_slot, recording, walls_with_sums)
-from .forces import (add_reactions_kernel, force_kernel_for, force_variant, launch_add_reactions, launch_forces,
-                     launch_zero_sums, zero_sums_kernel)
+from .forces import (ForceOptions, add_reactions_kernel, force_kernel_for, force_variant, launch_add_reactions,
+                     launch_forces, launch_zero_sums, options_from_environment, zero_sums_kernel)
 from .integrate import advance_time_kernel, integrate_kernel, kahan_add, launch_advance_time, launch_integrate
 from .neighbors import (build_neighbors_kernel, copy_list_kernel, launch_build_neighbors, launch_copy_list,
                         launch_rebuild_done, rebuild_done_kernel)
@@ -33,8 +33,8 @@ MODULES = (common, walls, neighbors, probes, bonds, forces, integrate)
 
 __all__ = ["WALL_SUMS", "walls_with_sums", "MODULES", "add_reactions_kernel", "launch_add_reactions", "MOTION_FIXED", "MOTION_FREE", "MOTION_SINE", "MOTION_VELOCITY", "BondList", "NeighborList", "Particles",
            "Probes", "Walls", "advance_time_kernel", "bond_kernel", "bonded_pair", "build_neighbors_kernel",
-           "closest_point_triangle64", "copy_list_kernel", "force_kernel_for", "force_variant", "integrate_kernel", "kahan_add", "launch",
+           "closest_point_triangle64", "copy_list_kernel", "ForceOptions", "force_kernel_for", "force_variant", "integrate_kernel", "kahan_add", "launch",
            "launch_advance_time", "launch_bonds", "launch_build_neighbors",
            "launch_copy_list", "launch_forces", "launch_zero_sums", "launch_integrate", "launch_probe_membership", "launch_rebuild_done",
-           "launch_wall_free", "launch_wall_kinematics", "launch_wall_mask", "make_probes", "nbr_slot", "probe_membership_kernel",
+           "launch_wall_free", "launch_wall_kinematics", "launch_wall_mask", "make_probes", "nbr_slot", "options_from_environment", "probe_membership_kernel",
            "rebuild_done_kernel", "wall_free_kernel", "wall_kinematics_kernel", "wall_mask_kernel", "zero_sums_kernel"]

@@ -1,5 +1,6 @@
 """Forces: particle pairs (Hertz-Mindlin, rolling), walls and the gathered bond forces, per particle."""
 import functools
+from dataclasses import dataclass
 import os
 
 import warp as wp
@@ -147,7 +148,7 @@ def wall_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
     """Particle i's contacts with the walls (one per wall: the closest point of its mesh by the BVH query, the
     overlap in float64), added to the sums passed in; the reactions, impulses and sensing-face impulses go to the
     walls' sums, row ``row`` (entry row * walls.count + w: a slab's row in the slab layout, else 0).  CUDA's
-    default (forces.CUDA_PLATES); wall_contacts_plates takes a plate's face by its plane."""
+    with ForceOptions(plates=False); wall_contacts_plates takes a plate's face by its plane."""
     f = f_in
     tq = tq_in
     roll = roll_in
@@ -187,7 +188,7 @@ def wall_contacts_plates(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: floa
                          load_in: float, sig_in: wp.mat33):
     """wall_contacts, a flat parallelogram's (a plate's) contact whose foot lies on its face by the face's plane
     (kernels.walls.plate_foot), the BVH query only for other meshes and off a plate's face (its edges and
-    corners): the same closest point to float64 rounding.  The CPU's (forces.CUDA_PLATES).  The query's lines
+    corners): the same closest point to float64 rounding.  The CPU's, and CUDA's by default (ForceOptions.plates).  The query's lines
     repeat wall_contacts' on purpose: shared as one function they cost CUDA's default (BVH) variants 4-9 registers
     (benchmarks/kernel_resources.py, 2026-12-18)."""
     f = f_in
@@ -254,32 +255,63 @@ def bond_forces(i: int, xi: wp.vec3, ri: float, x: wp.array(dtype=wp.vec3), part
     return f, tq, load, sig
 
 
-def _force_blocks() -> int:
-    text = os.environ.get("DEM_WARP_FORCE_BLOCKS", "3").strip() or "3"
-    if not text.isdigit():
-        from ..errors import ConfigError
-        raise ConfigError("DEM_WARP_FORCE_BLOCKS", text, "a whole number of blocks of 256 per SM (0: no bounds)")
-    return int(text)
+@dataclass(frozen=True)
+class ForceOptions:
+    """How CUDA compiles the force kernel (a Solver option, ``Solver(force_options=...)``); the CPU's kernel
+    always takes a plate by its plane and has no launch bounds.  Neither choice changes a result: a plate's
+    plane and the BVH query give the same closest point to float64 rounding (tests/test_plate_walls.py), and
+    launch bounds only budget registers.
 
+    blocks: the force kernel's minimum resident blocks of 256 per SM asked of the compiler
+    (``__launch_bounds__(256, blocks)``: it budgets registers, spilling if need be); 0, the compiler's choice
+    (the generic kernel 158 registers on sm_90, one block an SM; its variants 104-152:
+    benchmarks/kernel_resources.py).  Default 3, the fastest measured: the 1 M bench on an H200 (2026-12-23,
+    BENCHMARKS.md) 2.28e9 / 1.65e9 particle-steps/s unbonded / bonded at 3 against 1.98e9 / 1.46e9 at 0 and
+    at 2; the full-scale study run (probes) the same at 0 and 3.
+    plates: a plate's contacts by its face's plane, as on the CPU (default), or (False) every wall contact by
+    the BVH query.  The plane's code takes the CUDA variants from 104-106 registers to 122-124 without
+    probes, from 126-134 to 149-152 with them, and is faster all the same: the 1 M bench on an H200
+    (2026-12-23, paired rounds) 2.04e9 / 1.51e9 against the query's 1.97e9 / 1.46e9 (+3 %), level with it
+    under the default launch bounds (2.29e9 / 1.65e9 against 2.28e9 / 1.65e9)."""
+    blocks: int = 3
+    plates: bool = True
 
-FORCE_BLOCKS_PER_SM = _force_blocks()
-"""CUDA: the force kernel's minimum resident blocks of 256 per SM asked of the compiler (__launch_bounds__
-(256, N): it budgets registers, spilling if need be); 0, the compiler's choice (the generic kernel
-158 registers on sm_90, one block an SM; its variants 104-152: benchmarks/kernel_resources.py).  Default 3,
-the fastest measured: the 1 M bench on an H200 (2026-12-23, BENCHMARKS.md) 2.28e9 / 1.65e9 particle-steps/s
-unbonded / bonded at 3 against 1.98e9 / 1.46e9 at 0 and at 2; the full-scale study run (probes) the same at 0
-and 3.  Read at import, from DEM_WARP_FORCE_BLOCKS (0 for the compiler's choice), so that a benchmark can time
-each (benchmarks/gpu_session.sh bounds); no effect on the CPU or on results."""
+    def __post_init__(self):
+        if isinstance(self.blocks, bool) or not isinstance(self.blocks, int) or self.blocks < 0:
+            from ..errors import ConfigError
+            raise ConfigError("ForceOptions.blocks", self.blocks, "a whole number of blocks of 256 per SM >= 0 "
+                              "(0: no launch bounds)")
 
 
 @functools.lru_cache(maxsize=None)
-def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, load: bool = True, plates: bool = True):
+def options_from_environment() -> ForceOptions:
+    """ForceOptions() with the environment's overrides, read here and only here, on first use (not at import):
+    DEM_WARP_FORCE_BLOCKS=N (blocks; 0 for the compiler's choice) and DEM_WARP_CUDA_PLATES=0|1 (plates), so a
+    benchmark can time each without code (benchmarks/gpu_session.sh bounds, plates).  A bad value is a
+    ConfigError naming the variable.  What a Solver takes when it is given no force_options."""
+    from ..errors import ConfigError
+    text = os.environ.get("DEM_WARP_FORCE_BLOCKS", "").strip()
+    if text and not text.isdigit():
+        raise ConfigError("DEM_WARP_FORCE_BLOCKS", text, "a whole number of blocks of 256 per SM (0: no bounds)")
+    plates = os.environ.get("DEM_WARP_CUDA_PLATES", "").strip()
+    if plates not in ("", "0", "1"):
+        raise ConfigError("DEM_WARP_CUDA_PLATES", plates, "0 (a plate's contacts by the BVH query on CUDA) or 1 (by "
+                          "its plane)")
+    default = ForceOptions()
+    return ForceOptions(blocks=int(text) if text else default.blocks,
+                        plates=(plates == "1") if plates else default.plates)
+
+
+@functools.lru_cache(maxsize=None)
+def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, load: bool = True, plates: bool = True,
+                     blocks: int = 0):
     """The force kernel specialised for one configuration (each its own module, compiled on first use): the
     neighbour list ``half`` (0 full, gather; 1 half, reactions by atomics; 2 the slab layout's half list in
     slab order), ``split`` reactions beyond the launch's range into the reaction buffers (the threaded half
     layout), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
     contact skipped), whether it sums each particle's contact ``load`` (state.load; 0 without), and whether a
-    plate's contacts take its face's plane (``plates``; else every wall contact by the BVH query).  The code a
+    plate's contacts take its face's plane (``plates``; else every wall contact by the BVH query), and the CUDA launch bounds
+    ``blocks`` (ForceOptions; 0: none).  The code a
     configuration switches off is not compiled in: measured on the 25 000-particle bench bed (this 2-core CPU,
     2026-12-18), the probes', bond check's and reaction buffers' code, never run there, cost the generic kernel
     ~5-9 % of its time (BENCHMARKS.md).  force_variant picks the variant of a launch's arguments."""
@@ -287,12 +319,11 @@ def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, l
     LOAD, PLATES = int(bool(load)), int(bool(plates))
     if HALF not in (0, 1, 2) or (SPLIT and HALF != 1):
         raise ValueError(f"force_kernel_for: half = {half}, split = {split}; half is 0, 1 or 2, split only with 1")
-    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED, LOAD, PLATES)
+    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED, LOAD, PLATES, int(blocks))
 
 
-def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int):
-    @wp.kernel(enable_backward=False, module="unique",
-               launch_bounds=(256, FORCE_BLOCKS_PER_SM) if FORCE_BLOCKS_PER_SM > 0 else None)
+def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int, BLOCKS: int):
+    @wp.kernel(enable_backward=False, module="unique", launch_bounds=(256, BLOCKS) if BLOCKS > 0 else None)
     def force_kernel(
         x: wp.array(dtype=wp.vec3),
         x_comp: wp.array(dtype=wp.vec3),
@@ -401,35 +432,21 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
 # --------------------------------------------------------------------------- integration
 
 
-def _cuda_plates() -> bool:
-    text = os.environ.get("DEM_WARP_CUDA_PLATES", "1").strip() or "1"
-    if text not in ("0", "1"):
-        from ..errors import ConfigError
-        raise ConfigError("DEM_WARP_CUDA_PLATES", text, "0 (a plate's contacts by the BVH query on CUDA) or 1 (by its plane)")
-    return text == "1"
-
-
-CUDA_PLATES = _cuda_plates()
-"""Whether the CUDA force kernel takes a plate's contacts by its face's plane, as the CPU's does (read at
-import from DEM_WARP_CUDA_PLATES: 1, the default, or 0 for every wall contact by the BVH query).  The plane's
-code takes the CUDA variants from 104-106 registers to 122-124 without probes, from 126-134 to 149-152 with them
-(sm_90, benchmarks/kernel_resources.py), and is faster all the same: the 1 M bench on an H200 (2026-12-23,
-paired rounds, BENCHMARKS.md) 2.04e9 / 1.51e9 particle-steps/s unbonded / bonded against the query's 1.97e9 /
-1.46e9 (+3 %), and level with it under the default launch bounds (2.29e9 / 1.65e9 against 2.28e9 / 1.65e9).
-Both give the same closest point to float64 rounding (tests/test_plate_walls.py)."""
-
-
 def force_variant(half: int, probes, contact_bonded: int, react: bool = False, contact_load: bool = True,
-                  device=None):
+                  device=None, options: ForceOptions | None = None):
     """The force kernel a launch with these arguments on ``device`` runs (force_kernel_for): launch_forces', and
-    the one Solver loads before a CUDA graph capture.  Plates by their plane on the CPU (and on CUDA with
-    CUDA_PLATES)."""
-    plates = CUDA_PLATES or device is None or wp.get_device(device).is_cpu
-    return force_kernel_for(half, react, probes.count > 0, contact_bonded == 0, contact_load, plates)
+    the one Solver loads before a CUDA graph capture.  On the CPU plates by their plane and no launch bounds; on
+    CUDA as ``options`` say (default options_from_environment())."""
+    if device is None or wp.get_device(device).is_cpu:
+        plates, blocks = True, 0
+    else:
+        opts = options if options is not None else options_from_environment()
+        plates, blocks = opts.plates, opts.blocks
+    return force_kernel_for(half, react, probes.count > 0, contact_bonded == 0, contact_load, plates, blocks)
 
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
-                  start=0, end=None, walls=None, react=None, order=None, contact_load=True):
+                  start=0, end=None, walls=None, react=None, order=None, contact_load=True, options=None):
     """The force kernel (its variant for ``half``, react, the probes and contact_bonded: force_kernel_for): contact,
     wall and (use_bonds) gathered bond forces on the particles [start, end) (default
     all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data); with the
@@ -437,11 +454,11 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
     state's own: a serial step has none beyond its end).  ``order`` (the slab layout): the particles
     order[start:end] instead, the walls' and probes' sums into the rows of their slabs (contacts.slab).
     ``contact_load`` False: no contact loads summed (state.load's entries stay as they were: the half
-    layouts zero them before, the full list writes 0)."""
+    layouts zero them before, the full list writes 0).  ``options``: CUDA's ForceOptions (force_variant)."""
     if (half == 2) != (order is not None) or (react is not None and half != 1):
         raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'} and react "
                          f"{'given' if react is not None else 'None'}; order goes with half = 2, react with half = 1")
-    kernel = force_variant(half, probes, contact_bonded, react is not None, contact_load, model.device)
+    kernel = force_variant(half, probes, contact_bonded, react is not None, contact_load, model.device, options)
     fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
     launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
