@@ -212,12 +212,6 @@ class Solver:
             self._slab_key = key
         return self._slab
 
-    def _fan_out(self, task, n: int):
-        """task(0), ..., task(n - 1) at once: 0 on the calling thread, k on the crew's worker k (the same task on
-        the same thread every stage; the tasks, not the threads, fix the bits); returns when all are done,
-        re-raising the first error after every task has ended."""
-        self._crew.fan_out(task, n)
-
     def _slab_plan(self, state: State, contacts: Contacts, b: Bonds, halt):
         """The slab step's launches, recorded (K.recording) and kept until anything they were recorded with
         changes: a build (a new schedule, the list swapped), the state, bonds, probes, halt flag, dt, damping,
@@ -310,7 +304,7 @@ class Solver:
         n)``: instead, each segment of the runs (zeroing + even, inner, boundary, integration) as a stage, its tasks
         task(0) .. task(n - 1) run by ``in_turn`` (benchmarks/thread_budget.py runs and times them one after
         another)."""
-        fan_out = self._fan_out
+        fan_out = self._crew.fan_out  # task k on the crew's worker k every stage: the tasks fix the bits
         if contacts.half != 2:
             raise ConfigError("Contacts.half", contacts.half, "2 with threads in the 'slab' layout (make the "
                               "contacts with Solver.contacts, or restore them with checkpoint.restore_contacts)")

@@ -322,7 +322,7 @@ def test_fan_out_runs_task_zero_here_and_waits_for_every_task_before_raising():
         done.append(k)
 
     with pytest.raises(ValueError, match="task 1"):
-        solver._fan_out(task, 3)
+        solver._crew.fan_out(task, 3)
     here = threading.get_ident()
     assert where[0] == here and where[1] != here and where[2] != here  # 1 and 2 on the pool
     assert sorted(done) == [0, 2]  # both other tasks ended before the error came back
