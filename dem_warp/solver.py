@@ -160,42 +160,45 @@ class Solver:
             return
         S, d = self.slices, m.device
         nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
-        self._acc = {"force": wp.zeros((S, nw), dtype=wp.vec3, device=d),
-                     "torque": wp.zeros((S, nw), dtype=wp.vec3, device=d),
-                     "impulse": wp.zeros((S, nw), dtype=wp.vec3, device=d),
-                     "face_impulse": wp.zeros((S, nw), dtype=float, device=d),
-                     "moment_impulse": wp.zeros((S, npr), dtype=wp.mat33, device=d)}
+        self._acc = self._accumulators((S, nw), (S, npr))
         n = m.particle_count
         self._react = None
         if self.half:  # cross-slice reactions, one row per slice
             self._react = (wp.zeros((S, n), dtype=wp.vec3, device=d), wp.zeros((S, n), dtype=wp.vec3, device=d),
                            wp.zeros((S, n), dtype=float, device=d), wp.zeros((S, n), dtype=float, device=d))
         self._slice_walls, self._slice_probes = [], []
-        wd, pr = m.wall_data, self.probes
+        wd = m.wall_data
         for k in range(S):
             self._slice_walls.append(K.walls_with_sums(wd, {name: self._acc[name][k] for name in K.WALL_SUMS}))
-            p = K.Probes()
-            p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
-            p.moment_impulse = self._acc["moment_impulse"][k]
-            self._slice_probes.append(p)
+            self._slice_probes.append(self._probes_with_sums(self._acc["moment_impulse"][k]))
+
+    def _accumulators(self, walls_shape, probes_shape) -> dict:
+        """The threaded step's own sums, one set per slice or slab row (summed in row order after the step):
+        walls' force, torque, impulse [N, N m, N s], face impulse [N s] of shape ``walls_shape``, probes'
+        moment impulse [N m s] of ``probes_shape``."""
+        d = self.model.device
+        out = {name: wp.zeros(walls_shape, dtype=wp.vec3, device=d) for name in ("force", "torque", "impulse")}
+        out["face_impulse"] = wp.zeros(walls_shape, dtype=float, device=d)
+        out["moment_impulse"] = wp.zeros(probes_shape, dtype=wp.mat33, device=d)
+        return out
+
+    def _probes_with_sums(self, moment_impulse):
+        """The solver's probes with their moment impulses summed into ``moment_impulse`` instead."""
+        p, pr = K.Probes(), self.probes
+        p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
+        p.moment_impulse = moment_impulse
+        return p
 
     def _slab_sums(self, rows: int):
         """The slab layout's walls and probes with one row of sums per slab (at least ``rows`` rows)."""
         if rows <= self._slab_rows:
             return
-        m, d = self.model, self.model.device
+        m = self.model
         rows = max(rows, 2 * self._slab_rows)
         nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
-        self._acc = {"force": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
-                     "torque": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
-                     "impulse": wp.zeros(rows * nw, dtype=wp.vec3, device=d),
-                     "face_impulse": wp.zeros(rows * nw, dtype=float, device=d),
-                     "moment_impulse": wp.zeros(rows * npr, dtype=wp.mat33, device=d)}
+        self._acc = self._accumulators(rows * nw, rows * npr)
         w = K.walls_with_sums(m.wall_data, self._acc)
-        p, pr = K.Probes(), self.probes
-        p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
-        p.moment_impulse = self._acc["moment_impulse"]
-        self._slab_walls, self._slab_probes, self._slab_rows = w, p, rows
+        self._slab_walls, self._slab_probes, self._slab_rows = w, self._probes_with_sums(self._acc["moment_impulse"]), rows
 
     def _slab_schedule(self, contacts: Contacts, b: Bonds):
         """The coloured schedule of the last build (dem_warp.slabs), made again after each build."""
