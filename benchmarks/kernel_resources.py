@@ -93,7 +93,7 @@ def main(argv=None):
     import dem_warp.kernels.walls
     F = dem_warp.kernels.forces
     # the force kernel's CUDA variants (full list; with and without probes, the bonded-pair check and the plates'
-    # plane -- CUDA's default is with it since 2026-12-23: forces.CUDA_PLATES), each its
+    # plane -- CUDA's default is with it since 2026-12-23: forces.ForceOptions.plates), each its
     # own module (forces.force_kernel_for), then the modules of the other kernels
     mods = [(f"forces[probes={int(p)},bond check={int(c)},plates={int(pl)}]",
              F.force_kernel_for(0, False, p, c, plates=pl).module)
