@@ -219,6 +219,30 @@ def test_report_of_runs_without_snapshots_has_an_empty_angle_table_with_its_head
     assert {"run", "vertical_angle_deg", "horizontal_angle_deg", "vertical_added_angle_deg"} <= set(ang.columns)
 
 
+def test_runs_that_broke_different_numbers_of_bonds_open_and_analyze_together(tmp_path):
+    """broken_bond_position [m, (broken_bond, axis)] has each run's own length (a run with breakable bonds
+    broke 3, another 5, an unbreakable one none): open_runs stacks the records along run without it (it
+    raised an AlignmentError on 'broken_bond' before), keeps bond_count [1, (run, time)], and
+    analyze_runs reports every run."""
+    import pandas as pd
+
+    from dem_warp.analysis.report import analyze_runs
+    files = []
+    for name, broken in (("a", 3), ("b", 5), ("c", 0)):
+        ds = synthetic_run()
+        if broken:
+            ds["broken_bond_position"] = (("broken_bond", "axis"), np.full((broken, 3), 0.1), {"units": "m"})
+        ds["bond_count"] = ("time", np.full(ds.sizes["time"], 100 - broken), {"units": "1"})
+        files.append(tmp_path / f"{name}.nc")
+        ds.to_netcdf(files[-1])
+    ds = open_runs(files)
+    assert ds.sizes["run"] == 3 and "broken_bond_position" not in ds
+    np.testing.assert_array_equal(ds.bond_count.isel(time=-1).values, [97, 95, 100])
+    analyze_runs(files, tmp_path / "report", log=lambda m: None)
+    peaks = pd.read_csv(tmp_path / "report" / "peak_pressure.csv")
+    assert sorted(set(peaks.run)) == ["a", "b", "c"]
+
+
 def test_open_runs_indexed_by_the_factors(tmp_path):
     """open_runs(..., by_factors=True): the runs of a design selected by factor level, lazily."""
     files = []

@@ -19,8 +19,12 @@ PARTICLE_VARS = ("particle_position", "particle_velocity", "particle_net_force",
 RUN_COORDS = ("amplitude", "frequency", "soil_depth")
 
 
+PER_RUN_DIMS = ("particle", "broken_bond")
+"""Dimensions whose length is each run's own (its particles, the bonds it broke): not stacked along ``run``."""
+
+
 def _drop_particles(ds):
-    ds = ds.drop_vars([v for v in ds.variables if "particle" in ds[v].dims], errors="ignore")
+    ds = ds.drop_vars([v for v in ds.variables if set(ds[v].dims) & set(PER_RUN_DIMS)], errors="ignore")
     if "kind" in ds.coords and ds["kind"].dtype == object:
         # fixed-width text, not Python objects: runs whose channels differ (a sensor here, a probe there)
         # concatenate their `kind` along run, and dask cannot chunk object arrays
@@ -35,7 +39,10 @@ def _drop_particles(ds):
 def open_runs(paths, chunks=None, *, by_factors=False) -> xr.Dataset:
     """Open run files lazily (dask) and stack them along a new ``run`` dimension.
 
-    Particle snapshots are left out (``open_snapshot`` reads one); the scalar
+    Particle snapshots and the broken bonds' positions are left out: their
+    length is each run's own (``open_snapshot`` reads a snapshot,
+    ``xr.open_dataset`` one run's ``broken_bond_position``; ``bond_count``
+    [1, (run, time)] stays); the scalar
     coordinates amplitude, frequency and soil_depth become coordinates along
     ``run``; channels are joined on ``distance`` (NaN where a run lacks one).
     ``by_factors``: ``run`` indexed by (amplitude, frequency, soil_depth), so
