@@ -19,13 +19,14 @@
 #           bed: factory.relaxed_donor) and with the contacts off while bonded (its own bonded relaxation)
 # sens: sensitivity of the level-0 condition (dt 2.0e-5, probe radius 25 mm, two more bed seeds)
 # calibrated: the design with the calibrated option (docs/reproduction.md) into runs/study_calibrated
+# calibrated_seed: the same on another bed (SEED=2|3; prepare.seed) into runs/study_calibrated_seed$SEED (~7 min)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
 #         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
 # plates: the 1 M bench with a plate's contacts by its plane and by the BVH query (DEM_WARP_CUDA_PLATES=1 / 0), twice
 # order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
 #        needs the settled stage, which `design` leaves in prepared/)
-# Next session, in order (docs/gpu.md): check3, calibrated (the design with scenes/options/study-calibrated.toml), sens, profile, stab
+# Next session, in order (docs/gpu.md): calibrated_seed (SEED=2, then SEED=3), profile on the study bed
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
@@ -109,6 +110,10 @@ case "${1:-all}" in
   calibrated)  # the design with the model docs/reproduction.md calibrated (its own runs/study_calibrated)
        DESIGN_SET="--set-file scenes/options/study-calibrated.toml" DESIGN_DIR=runs/study_calibrated OUT=$OUT \
          bash "$0" design ;;
+  calibrated_seed)  # the calibrated design on another bed ($SEED: prepare.seed, default 2) into runs/study_calibrated_seed$SEED
+       SEED=${SEED:-2}
+       DESIGN_SET="--set-file scenes/options/study-calibrated.toml --set prepare.seed=$SEED --set output.dir=runs/study_calibrated_seed$SEED" \
+         DESIGN_DIR=runs/study_calibrated_seed$SEED OUT=$OUT bash "$0" design ;;
   sens)  # the sensitivity runs of the level-0 condition (docs/results.md), each its own file; $SENS_T: time cap [s]
        R="python3 -m dem_warp.cli run scenes/study.toml --device cuda:0 --no-progress --set output.snapshot_cycle=-1"
        ( time timeout "${SENS_T:-480}" bash -c "mkdir -p runs/sens
