@@ -21,6 +21,7 @@ from .errors import OutputError
 from .model import Model, State
 from .contacts import Contacts
 from .bonds import Bonds
+from .record import RunRecord
 from .solver import Solver
 
 FORMAT = "dem_warp-checkpoint-1"
@@ -98,11 +99,11 @@ RECORD_PREFIX = "rec_"
 
 class RunCheckpoint:
     """A run's checkpoint: the simulation state (``arrays``: what ``collect`` gives, with the particle radii and
-    materials), the record so far (``record``: name -> array, the runner's sample buffers) and what the run
+    materials), the record so far (``record``: a RunRecord, dem_warp.record) and what the run
     needs to continue under the same scene (``scene_json``, ``removed_particles``, ``prepared_file``).
     One definition of the file: ``save`` writes it, ``load`` reads it back."""
 
-    def __init__(self, arrays: dict, record: dict, scene_json: str, removed_particles: int = 0, prepared_file: str = ""):
+    def __init__(self, arrays: dict, record: RunRecord, scene_json: str, removed_particles: int = 0, prepared_file: str = ""):
         self.arrays = arrays
         self.record = record
         self.scene_json = scene_json
@@ -110,11 +111,11 @@ class RunCheckpoint:
         self.prepared_file = str(prepared_file)
 
     @staticmethod
-    def save(path, state: State, contacts, bonds, *, radius, material, record: dict, scene_json: str,
+    def save(path, state: State, contacts, bonds, *, radius, material, record: RunRecord, scene_json: str,
              removed_particles: int, prepared_file: str):
         """Write the checkpoint of a run (atomically, like every state file)."""
         extra = {"radius": radius, "material": np.asarray(material, np.int32)}
-        extra.update({RECORD_PREFIX + k: v for k, v in record.items()})
+        extra.update({RECORD_PREFIX + k: v for k, v in record.to_arrays().items()})
         save(path, state, contacts, bonds, extra=extra,
              attrs={"kind": "run checkpoint", "scene_json": scene_json, "removed_particles": int(removed_particles),
                     "prepared_file": str(prepared_file)})
@@ -127,7 +128,7 @@ class RunCheckpoint:
             raise OutputError(f"{path} is a dem_warp state but not a run checkpoint (no scene_json); delete it or rerun "
                               "without --resume")
         record = {k[len(RECORD_PREFIX):]: np.asarray(arrays.pop(k)) for k in list(arrays) if k.startswith(RECORD_PREFIX)}
-        return cls(arrays, record, attrs["scene_json"], attrs.get("removed_particles", 0), attrs.get("prepared_file", ""))
+        return cls(arrays, RunRecord.from_arrays(record, path), attrs["scene_json"], attrs.get("removed_particles", 0), attrs.get("prepared_file", ""))
 
 
 def read_attrs(path) -> dict:

@@ -53,6 +53,7 @@ from .factory import build_model, prepare, prepared_path
 from .output import (RunLock, check_writable, default_output, scene_difference,  # noqa: F401
                      is_complete, run_name)
 from .scene import SceneConfig, load_scene
+from .record import RunRecord
 from .scenebuild import scene_bond_params
 from .sampling import Sampler
 from .solver import Solver
@@ -180,12 +181,40 @@ class Run:
             return self._execute(resume)
 
     def _execute(self, resume) -> Path:
-        cfg = self.cfg
-        t_wall0 = time.perf_counter()
+        """The run's phases over one loop: the sensor's relaxation (its growth step by step, then blocks; the
+        bonds formed at its end), then the vibration in blocks up to each sample or snapshot."""
+        self.t_wall0 = time.perf_counter()
         self.t_io = 0.0  # [s] writing checkpoints and output
         from .solver import load_kernels
         load_kernels(self.device, self.log)
-        rec = None
+        self._start(resume)
+        from .progress import progress
+        self.bar = progress(self.steps_total, run_name(self.cfg), initial=self.state.step_count, enabled=self.progress)
+        self._tick_at = (time.perf_counter(), self.state.step_count)
+        # SIGTERM or the first Ctrl-C: stop at the next sample, saving a checkpoint there; a second Ctrl-C: now
+        stop = StopRequest("run: stopping at the next sample with a checkpoint (Ctrl-C again: stop now, from the "
+                           "last one)", self.log).install()
+        self.acc_t = 0.0  # [s] time summed into the sampler since its last zeroing
+        if self.state.step_count >= self.relax_steps:
+            self.sampler.zero()  # checkpoints are taken at sample boundaries
+        self.t_vib0 = None  # (wall clock, step, t_io) when the vibration's stepping began in this process
+        try:
+            while self.rec.samples < self.n_samples:
+                self._honour_stop(stop)
+                if self.state.step_count < self.relax_steps:
+                    self._relax_block()
+                else:
+                    self._vibrate_block()
+        except KeyboardInterrupt:
+            self._stopped()
+            raise
+        finally:
+            stop.restore()
+        return self._finish()
+
+    def _start(self, resume):
+        """The state and record to step from: the checkpoint's with ``resume`` (when there is one), else the
+        0-moment state's with an empty record; the relaxation's step counts."""
         if resume and self.ckpt.exists():
             ck = checkpoint.RunCheckpoint.load(self.ckpt)
             if ck.scene_json != self.cfg.to_json():
@@ -193,186 +222,183 @@ class Run:
             self.removed = ck.removed_particles
             self.prepared_file = ck.prepared_file
             self._setup(ck.arrays, resuming=True)
-            rec = ck.record
-            sample = int(rec["sample"][0])
-            self.ckpt_sample = sample
-            self.log(f"run: resuming {self.out} from t = {self.state.t:.4f} s (sample {sample}/{self.n_samples})")
+            self.rec = ck.record
+            self.ckpt_sample = self.rec.samples
+            self.log(f"run: resuming {self.out} from t = {self.state.t:.4f} s (sample {self.rec.samples}/{self.n_samples})")
         else:
             if resume:
                 self.log(f"run: no checkpoint {self.ckpt}; starting from the beginning")
             self._setup(self._initial_arrays())
-            sample = 0
+            self.rec = RunRecord.empty(self.n_samples, len(self.sampler.kinds), len(self._snapshot_times()),
+                                       self.model.particle_count)
             self.ckpt_sample = -1  # no checkpoint of this run yet
-        kinds = self.sampler.kinds
-        nch = len(kinds)
-        if rec is None:
-            rec = {"pressure": np.full((self.n_samples, nch), np.nan), "stress": np.full((self.n_samples, nch, 6), np.nan),
-                   "board_force": np.full((self.n_samples, 3), np.nan), "bond_count": np.full(self.n_samples, -1, np.int64),
-                   "offset": np.zeros(nch), "sample": np.zeros(1, np.int64),
-                   "sensor_disp": np.full((self.n_samples, 3), np.nan), "sensor_ref": np.zeros(3),
-                   "sensor_force": np.full((self.n_samples, 3), np.nan)}
-            snaps = self._snapshot_times()
-            rec["snap_x"] = np.full((len(snaps), self.model.particle_count, 3), np.nan, np.float32)
-            rec["snap_v"] = np.full_like(rec["snap_x"], np.nan)
-            rec["snap_f"] = np.full_like(rec["snap_x"], np.nan)
-            rec["snap_load"] = np.full(rec["snap_x"].shape[:2], np.nan, np.float32)
-            rec["snap_done"] = np.zeros(len(snaps), np.int64)
-        self.rec = rec
+        dt = self.cfg.dt
+        self.relax_steps = int(round(self.relax / dt))
+        self.half_relax_step = int(round(0.75 * self.relax / dt))  # the sensor's zeroing: from here to the end
+        self.grow_steps = int(round(0.5 * self.relax / dt))  # the inserted sensor grows over these
+        self.samples_per_ckpt = max(1, int(round(self.cfg.time.checkpoint_interval * self.fs)))
+
+    def _honour_stop(self, stop):
+        """A requested stop (or ``stop_after``) as a KeyboardInterrupt, after a checkpoint at a sample boundary
+        when vibrating (between a snapshot and its sample the step goes on to the sample)."""
+        vibrating = self.state.step_count >= self.relax_steps
+        sample = self.rec.samples
+        if stop.requested and vibrating and self.acc_t == 0.0 and sample > self.ckpt_sample:
+            self._checkpoint(sample)  # at a sample boundary (the sampler empty): resumable bit for bit
+        if (stop.requested and (not vibrating or self.acc_t == 0.0)) or (
+                self.stop_after is not None and sample >= self.stop_after):
+            raise KeyboardInterrupt
+
+    def _tick(self, k, **postfix):
+        """The progress bar to step k, its line naming ``postfix`` and the steps/s since the last tick."""
+        t_last, step_last = self._tick_at
+        now = time.perf_counter()
+        self.bar.set_postfix(**postfix, sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
+        self.bar.update(k - self.bar.n)
+        self._tick_at = (now, k)
+
+    def _relax_block(self):
+        """One step of the sensor's growth (the mesh changes) or a block of at most 200 relaxation steps (so
+        that progress is seen during a long relaxation); the zeroing window and the relaxation's end."""
+        cfg, dt, state = self.cfg, self.cfg.dt, self.state
+        k = state.step_count
+        if k < self.grow_steps and not cfg.sensor_in_prepare:
+            self.solver.step(state, self.contacts, self.bonds)
+            k = state.step_count
+            self.acc_t += dt
+            insertion.grow(cfg, self.model, self.solver, state, self.contacts, self.w_sensor, k / self.grow_steps, k)
+        else:
+            n_block = min((self.half_relax_step if k < self.half_relax_step else self.relax_steps) - k, 200)
+            self.solver.advance(state, self.contacts, self.bonds, n_block)  # captured graphs, as the vibration
+            k = state.step_count
+            self.acc_t += n_block * dt
+        if k == self.half_relax_step:
+            self.sampler.zero()
+            self.acc_t = 0.0
+        if k == self.relax_steps:
+            self._end_relaxation()
+        if self.bar is not None and (k - self.bar.n >= 200 or k == self.relax_steps):
+            self._tick(k, relax=f"{k * dt * 1e3:.1f}/{self.relax * 1e3:g}ms")
+
+    def _end_relaxation(self):
+        """The sensor's static offset (its mean reading over the zeroing window), the bonds formed, the sensor's
+        reference position, and the checkpoint of sample 0."""
+        kinds, rec = self.sampler.kinds, self.rec
+        if self.relax_steps > 0 and self.acc_t > 0:
+            p, _, _ = self.sampler.read(self.acc_t)
+            rec.offset[:] = [p[c] if kinds[c] == "sensor" else 0.0 for c in range(len(kinds))]
+            if any(kinds[c] == "sensor" and p[c] == 0.0 for c in range(len(kinds))):
+                self.log("run: warning: no particle touches the sensor's face after its relaxation "
+                         "(static reading 0 Pa): it reads 0 until the soil closes in, and the soil "
+                         "around a rigid inclusion may never do so (docs/stiffness.md, 'The sensor')")
+        self.sampler.zero()
+        self.acc_t = 0.0
+        self.bonds = insertion.form_bonds(self.cfg, self.model, self.solver, self.state, self.contacts, self.bonds,
+                                          self.bond_params)
+        if self.w_sensor >= 0:  # where the sensor sits when the board starts
+            rec.sensor_ref[:] = self.model.wall_data.offset.numpy()[self.w_sensor]
+        # the relaxed, bonded bed as the vibration's sample 0: a stop from here on keeps the relaxation (~10 min
+        # at full scale on the CPU) and resumes bit for bit
+        self._checkpoint(0)
+        self.log(f"run: the sensor's relaxation is over; checkpoint {self.ckpt} (sample 0): a stop from here on "
+                 "continues with --resume")
+
+    def _next_event(self, k):
+        """Smallest step index > k that ends a sample or is due for a snapshot."""
+        dt, snaps, rec = self.cfg.dt, self._snapshot_times(), self.rec
+        kk = k
+        while True:
+            kk += 1
+            t = (kk - self.relax_steps) * dt
+            if t >= (rec.samples + 1) / self.fs - 0.5 * dt:
+                return kk
+            if any(rec.snap_done[i] == 0 and t >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
+                return kk
+
+    def _vibrate_block(self):
+        """The steps up to the next sample or snapshot as one block (one captured graph, Solver.advance), then
+        the snapshots and the sample that are due."""
+        dt, state, solver, rec = self.cfg.dt, self.state, self.solver, self.rec
         snaps = self._snapshot_times()
-        dt = cfg.dt
-        state, solver, contacts, bonds = self.state, self.solver, self.contacts, self.bonds
-        samples_per_ckpt = max(1, int(round(cfg.time.checkpoint_interval * self.fs)))
-        from .progress import progress
-        bar = progress(self.steps_total, run_name(cfg), initial=state.step_count, enabled=self.progress)
-        # SIGTERM or the first Ctrl-C: stop at the next sample, saving a checkpoint there; a second Ctrl-C: now
-        stop = StopRequest("run: stopping at the next sample with a checkpoint (Ctrl-C again: stop now, from the "
-                           "last one)", self.log).install()
-        half_relax_step = int(round(0.75 * self.relax / dt))
-        relax_steps = int(round(self.relax / dt))
-        grow_steps = int(round(0.5 * self.relax / dt))
-        acc_t = 0.0
-        if state.step_count >= relax_steps:
-            self.sampler.zero()  # checkpoints are taken at sample boundaries
-        t_last = time.perf_counter()
-        step_last = state.step_count
-        t_vib0 = k_vib0 = io0 = None
+        k = state.step_count
+        if self.t_vib0 is None:
+            self.t_vib0 = (time.perf_counter(), k, self.t_io)
+        n_block = self._next_event(k) - k
+        t_end = (k + n_block - self.relax_steps) * dt
+        if any(rec.snap_done[i] == 0 and t_end >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
+            # a snapshot after this block: its last step sums the contact loads (snap_load)
+            if n_block > 1:
+                solver.advance(state, self.contacts, self.bonds, n_block - 1)
+            solver.contact_load = True
+            solver.advance(state, self.contacts, self.bonds, 1)
+            solver.contact_load = False
+        else:
+            solver.advance(state, self.contacts, self.bonds, n_block)
+        k = state.step_count
+        self.acc_t += n_block * dt
+        t_vib = (k - self.relax_steps) * dt
+        for s_i, ts in enumerate(snaps):
+            if rec.snap_done[s_i] == 0 and t_vib >= ts - 0.5 * dt:
+                self._snapshot(s_i)
+        if t_vib >= (rec.samples + 1) / self.fs - 0.5 * dt:
+            self._take_sample()
+        if self.bar is not None and (k - self.bar.n >= 200):
+            self._tick(k, t=f"{t_vib:.3f}s")
 
-        def tick(k, **postfix):
-            """The progress bar to step k, its line naming ``postfix`` and the steps/s since the last tick."""
-            nonlocal t_last, step_last
-            now = time.perf_counter()
-            bar.set_postfix(**postfix, sps=_rate((k - step_last) / max(now - t_last, 1e-9)))
-            bar.update(k - bar.n)
-            t_last, step_last = now, k
+    def _take_sample(self):
+        """The sample period's means into the record; a checkpoint and the run file so far every
+        ``samples_per_ckpt`` samples."""
+        rec, sample, acc_t = self.rec, self.rec.samples, self.acc_t
+        p, st, fb = self.sampler.read(acc_t)
+        rec.pressure[sample] = p - rec.offset
+        rec.stress[sample] = st
+        rec.board_force[sample] = fb
+        rec.bond_count[sample] = self.bonds.intact() if self.bonds is not None else 0
+        if self.w_sensor >= 0 and rec.sensor_disp is not None:
+            rec.sensor_disp[sample] = self.model.wall_data.offset.numpy()[self.w_sensor] - rec.sensor_ref
+        if self.w_sensor >= 0 and rec.sensor_force is not None:  # absent from checkpoints before 2026-12-18
+            rec.sensor_force[sample] = self.sampler.wall_force(self.w_sensor, acc_t)
+        rec.samples = sample = sample + 1
+        self.sampler.zero()
+        self.acc_t = 0.0
+        if not np.all(np.isfinite(p)):
+            raise FloatingPointError(f"non-finite pressure at t = {self.state.t:.4f} s: the run is unstable; reduce time.dt")
+        if sample % self.samples_per_ckpt == 0 and sample < self.n_samples:
+            self._checkpoint(sample)
+            self._write(sample, complete=False, wall=time.perf_counter() - self.t_wall0)
 
-        def next_event(k):
-            """Smallest step index > k that ends a sample or is due for a snapshot."""
-            kk = k
-            while True:
-                kk += 1
-                t = (kk - relax_steps) * dt
-                if t >= (sample + 1) / self.fs - 0.5 * dt:
-                    return kk
-                if any(rec["snap_done"][i] == 0 and t >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
-                    return kk
+    def _stopped(self):
+        """A stop: the run file of the samples so far, and how to continue."""
+        if self.bar is not None:
+            self.bar.close()
+        sample = self.rec.samples
+        path = self._write(sample, complete=False, wall=time.perf_counter() - self.t_wall0)
+        if self.ckpt_sample >= 0:
+            hint = f"continue with `dem-warp run ... --resume` (from {self.ckpt}, sample {self.ckpt_sample})"
+        else:  # stopped before this run's first checkpoint: during the sensor's relaxation, say
+            vibrating = self.state.step_count >= self.relax_steps
+            when = "during the sensor's relaxation" if not vibrating else "before its first"
+            hint = f"no checkpoint of this run yet ({when}): `dem-warp run ... --resume` starts it from the beginning"
+        self.log(f"run: stopped at sample {sample}/{self.n_samples}; wrote {path}; {hint}")
 
-        vibrating = state.step_count >= relax_steps
-        try:
-            while sample < self.n_samples:
-                vibrating = state.step_count >= relax_steps
-                if stop.requested and vibrating and acc_t == 0.0 and sample > self.ckpt_sample:
-                    self._checkpoint(sample)  # at a sample boundary (the sampler empty): resumable bit for bit
-                if (stop.requested and (not vibrating or acc_t == 0.0)) or (
-                        self.stop_after is not None and sample >= self.stop_after):
-                    raise KeyboardInterrupt  # (between a snapshot and its sample the step goes on to the sample)
-                k = state.step_count
-                if k < relax_steps:  # sensor growth step by step (the mesh changes); the rest in blocks
-                    if k < grow_steps and not cfg.sensor_in_prepare:
-                        solver.step(state, contacts, bonds)
-                        k = state.step_count
-                        acc_t += dt
-                        insertion.grow(cfg, self.model, solver, state, contacts, self.w_sensor, k / grow_steps, k)
-                    else:  # blocks of at most 200 steps, so that progress is seen during a long relaxation
-                        n_block = min((half_relax_step if k < half_relax_step else relax_steps) - k, 200)
-                        solver.advance(state, contacts, bonds, n_block)  # captured graphs, as the vibration
-                        k = state.step_count
-                        acc_t += n_block * dt
-                    if k == half_relax_step:
-                        self.sampler.zero()
-                        acc_t = 0.0
-                    if k == relax_steps:
-                        if relax_steps > 0 and acc_t > 0:
-                            p, _, _ = self.sampler.read(acc_t)
-                            rec["offset"][:] = [p[c] if kinds[c] == "sensor" else 0.0 for c in range(nch)]
-                            for c in range(nch):
-                                if kinds[c] == "sensor" and p[c] == 0.0:
-                                    self.log("run: warning: no particle touches the sensor's face after its relaxation "
-                                             "(static reading 0 Pa): it reads 0 until the soil closes in, and the soil "
-                                             "around a rigid inclusion may never do so (docs/stiffness.md, 'The sensor')")
-                        self.sampler.zero()
-                        acc_t = 0.0
-                        bonds = self.bonds = insertion.form_bonds(cfg, self.model, solver, state, contacts, self.bonds,
-                                                                 self.bond_params)
-                        if self.w_sensor >= 0:  # where the sensor sits when the board starts
-                            rec["sensor_ref"][:] = self.model.wall_data.offset.numpy()[self.w_sensor]
-                        # the relaxed, bonded bed as the vibration's sample 0: a stop from here on keeps the
-                        # relaxation (~10 min at full scale on the CPU) and resumes bit for bit
-                        self._checkpoint(0)
-                        self.log(f"run: the sensor's relaxation is over; checkpoint {self.ckpt} (sample 0): a stop "
-                                 "from here on continues with --resume")
-                    if bar is not None and (k - bar.n >= 200 or k == relax_steps):
-                        tick(k, relax=f"{k * dt * 1e3:.1f}/{self.relax * 1e3:g}ms")
-                    continue
-                # vibration: the steps up to the next sample or snapshot as one block
-                # (one captured graph, Solver.advance)
-                if t_vib0 is None:
-                    t_vib0, k_vib0, io0 = time.perf_counter(), k, self.t_io
-                n_block = next_event(k) - k
-                t_end = (k + n_block - relax_steps) * dt
-                if any(rec["snap_done"][i] == 0 and t_end >= ts - 0.5 * dt for i, ts in enumerate(snaps)):
-                    # a snapshot after this block: its last step sums the contact loads (snap_load)
-                    if n_block > 1:
-                        solver.advance(state, contacts, bonds, n_block - 1)
-                    solver.contact_load = True
-                    solver.advance(state, contacts, bonds, 1)
-                    solver.contact_load = False
-                else:
-                    solver.advance(state, contacts, bonds, n_block)
-                k = state.step_count
-                acc_t += n_block * dt
-                t_vib = (k - relax_steps) * dt
-                for s_i, ts in enumerate(snaps):
-                    if rec["snap_done"][s_i] == 0 and t_vib >= ts - 0.5 * dt:
-                        self._snapshot(s_i)
-                if t_vib >= (sample + 1) / self.fs - 0.5 * dt:
-                    p, st, fb = self.sampler.read(acc_t)
-                    rec["pressure"][sample] = p - rec["offset"]
-                    rec["stress"][sample] = st
-                    rec["board_force"][sample] = fb
-                    rec["bond_count"][sample] = bonds.intact() if bonds is not None else 0
-                    if self.w_sensor >= 0 and "sensor_disp" in rec:
-                        rec["sensor_disp"][sample] = self.model.wall_data.offset.numpy()[self.w_sensor] - rec["sensor_ref"]
-                    if self.w_sensor >= 0 and "sensor_force" in rec:  # absent from checkpoints before 2026-12-18
-                        rec["sensor_force"][sample] = self.sampler.wall_force(self.w_sensor, acc_t)
-                    sample += 1
-                    rec["sample"][0] = sample
-                    self.sampler.zero()
-                    acc_t = 0.0
-                    if not np.all(np.isfinite(p)):
-                        raise FloatingPointError(f"non-finite pressure at t = {state.t:.4f} s: the run is unstable; reduce time.dt")
-                    if sample % samples_per_ckpt == 0 and sample < self.n_samples:
-                        self._checkpoint(sample)
-                        self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
-                if bar is not None and (k - bar.n >= 200):
-                    tick(k, t=f"{t_vib:.3f}s")
-        except KeyboardInterrupt:
-            if bar is not None:
-                bar.close()
-            path = self._write(sample, complete=False, wall=time.perf_counter() - t_wall0)
-            if self.ckpt_sample >= 0:
-                hint = f"continue with `dem-warp run ... --resume` (from {self.ckpt}, sample {self.ckpt_sample})"
-            else:  # stopped before this run's first checkpoint: during the sensor's relaxation, say
-                when = "during the sensor's relaxation" if not vibrating else "before its first"
-                hint = f"no checkpoint of this run yet ({when}): `dem-warp run ... --resume` starts it from the beginning"
-            self.log(f"run: stopped at sample {sample}/{self.n_samples}; wrote {path}; {hint}")
-            raise
-        finally:
-            stop.restore()
-        if bar is not None:
-            bar.update(self.steps_total - bar.n)
-            bar.close()
+    def _finish(self) -> Path:
+        """The complete run file, the checkpoint removed, the run's summary line."""
+        if self.bar is not None:
+            self.bar.update(self.steps_total - self.bar.n)
+            self.bar.close()
         self.inside = {k: len(v) for k, v in self.model.particles_inside_walls(self.state.x.numpy()).items()}
         if self.inside:
             self.log(f"run: warning: particle centres inside closed walls at the end: {self.inside} -- they chatter "
                      "and load the wall's readings (recorded as attribute particles_inside_walls)")
-        path = self._write(sample, complete=True, wall=time.perf_counter() - t_wall0)
+        path = self._write(self.rec.samples, complete=True, wall=time.perf_counter() - self.t_wall0)
         if self.ckpt.exists():
             self.ckpt.unlink()
         t_end = time.perf_counter()
         n = self.model.particle_count
-        msg = f"run: wrote {path} ({t_end - t_wall0:.1f} s wall, {n} particles"
-        if t_vib0 is not None:
-            steps = state.step_count - k_vib0
+        msg = f"run: wrote {path} ({t_end - self.t_wall0:.1f} s wall, {n} particles"
+        if self.t_vib0 is not None:
+            t_vib0, k_vib0, io0 = self.t_vib0
+            steps = self.state.step_count - k_vib0
             t_step = (t_end - t_vib0) - (self.t_io - io0)
             msg += (f"; vibration {steps} steps in {t_end - t_vib0:.1f} s, of which {self.t_io - io0:.1f} s writing"
                     f" checkpoints and output: {n * steps / max(t_step, 1e-9):.3g} particle-steps/s stepping")
@@ -391,11 +417,11 @@ class Run:
         st = self.state
         m = self.model
         f = st.f.numpy().astype(np.float64) - m.mass_np[:, None] * m.gravity[None, :] - st.f_ext.numpy()
-        self.rec["snap_x"][i] = st.x.numpy()
-        self.rec["snap_v"][i] = st.v.numpy()
-        self.rec["snap_f"][i] = f.astype(np.float32)
-        self.rec["snap_load"][i] = st.load.numpy()
-        self.rec["snap_done"][i] = 1
+        self.rec.snap_x[i] = st.x.numpy()
+        self.rec.snap_v[i] = st.v.numpy()
+        self.rec.snap_f[i] = f.astype(np.float32)
+        self.rec.snap_load[i] = st.load.numpy()
+        self.rec.snap_done[i] = 1
 
     def _checkpoint(self, sample):
         t0 = time.perf_counter()
@@ -421,10 +447,10 @@ class Run:
             return board.offset(np.asarray(tv, float) + self.relax) @ unit
         snap_vars = None
         if snaps:
-            done = rec["snap_done"].astype(bool)
+            done = rec.snap_done.astype(bool)
             keep = slice(None)
             if cfg.output.snapshot_sections:
-                x0 = rec["snap_x"][np.argmax(done)] if done.any() else self.state.x.numpy()
+                x0 = rec.snap_x[np.argmax(done)] if done.any() else self.state.x.numpy()
                 r3 = 3.0 * self.model.radius_max
                 keep = np.nonzero((np.abs(x0[:, 1] - 0.5 * cfg.bin.size[1]) <= r3)
                                   | (np.abs(x0[:, 2] - bd.center_height) <= r3))[0]
@@ -433,7 +459,7 @@ class Run:
                          "snapshot_board_displacement": board_x(snaps)}
             for key, name in (("snap_x", "particle_position"), ("snap_v", "particle_velocity"),
                               ("snap_f", "particle_net_force"), ("snap_load", "particle_contact_force")):
-                arr = rec[key][:, keep].copy()
+                arr = getattr(rec, key)[:, keep].copy()
                 arr[~done] = np.nan
                 snap_vars[name] = arr
             snap_vars["particle_radius"] = self.model.radius_np[keep]
@@ -441,13 +467,13 @@ class Run:
         bp = self.bond_params
         return output.run_dataset(
             time=t, distance=self.sampler.distances, kind=self.sampler.kinds,
-            pressure=rec["pressure"][:n], pressure_offset=rec["offset"], probe_stress=rec["stress"][:n],
+            pressure=rec.pressure[:n], pressure_offset=rec.offset, probe_stress=rec.stress[:n],
             board_displacement=board_x(t),
-            board_force_vector=rec["board_force"][:n], direction=bd.direction, bond_count=rec["bond_count"][:n],
+            board_force_vector=rec.board_force[:n], direction=bd.direction, bond_count=rec.bond_count[:n],
             amplitude=bd.amplitude, frequency=bd.frequency, soil_depth=cfg.soil.depth, snapshots=snap_vars,
             broken_bond_position=self.bonds.broken_positions(self.state) if self.bonds is not None else None,
-            sensor_displacement=rec["sensor_disp"][:n] if self.w_sensor >= 0 and "sensor_disp" in rec else None,
-            sensor_force_vector=rec["sensor_force"][:n] if self.w_sensor >= 0 and "sensor_force" in rec else None,
+            sensor_displacement=rec.sensor_disp[:n] if self.w_sensor >= 0 and rec.sensor_disp is not None else None,
+            sensor_force_vector=rec.sensor_force[:n] if self.w_sensor >= 0 and rec.sensor_force is not None else None,
             attrs={
                 "title": f"dem_warp run {run_name(cfg)}", "source": f"dem_warp {__version__}",
                 "scene": cfg.name, "sensor_distance": cfg.sensor.distance if cfg.sensor.enabled else -1.0, "dt": cfg.dt,

@@ -1,8 +1,10 @@
 """The checkpoint contract (dem_warp.checkpoint): round trip, subset renumbering, layout conversion."""
 import numpy as np
+import pytest
 
 import dem_warp as dw
 from dem_warp import checkpoint
+from dem_warp.record import RunRecord
 
 from helpers import builder
 
@@ -31,7 +33,10 @@ def test_run_checkpoint_round_trip_is_bitwise(tmp_path):
     """Everything written comes back bit for bit: state, neighbour lists with their history, bonds, the
     record and the scene attributes (RunCheckpoint)."""
     model, solver, state, c, bonds = _bed()
-    rec = {"pressure": np.arange(6.0).reshape(3, 2), "sample": np.array([2], np.int64)}
+    rec = RunRecord.empty(samples=3, channels=2, snapshots=1, particles=model.particle_count)
+    rec.pressure[:] = np.arange(6.0).reshape(3, 2)
+    rec.samples = 2
+    rec.snap_x[0] = state.x.numpy()
     path = tmp_path / "run.ckpt.nc"
     checkpoint.RunCheckpoint.save(path, state, c, bonds, radius=model.radius_np, material=model.material_np,
                                   record=rec, scene_json='{"a": 1}', removed_particles=3, prepared_file="p.nc")
@@ -39,10 +44,31 @@ def test_run_checkpoint_round_trip_is_bitwise(tmp_path):
     want = checkpoint.collect(state, c, bonds)
     for k, v in want.items():
         np.testing.assert_array_equal(ck.arrays[k], v, err_msg=k)
-    for k, v in rec.items():
-        np.testing.assert_array_equal(ck.record[k], v, err_msg=k)
+    for k, v in rec.to_arrays().items():
+        np.testing.assert_array_equal(ck.record.to_arrays()[k], v, err_msg=k)
+    assert ck.record.samples == 2 and isinstance(ck.record, RunRecord)
     assert (ck.scene_json, ck.removed_particles, ck.prepared_file) == ('{"a": 1}', 3, "p.nc")
     assert not any(k.startswith(checkpoint.RECORD_PREFIX) for k in ck.arrays)
+
+
+def test_a_run_record_is_one_typed_contract_whose_checkpoint_names_stay(tmp_path):
+    """RunRecord.to_arrays gives the names checkpoints have always used (``sample`` a one-element array, the
+    buffers by their field names), from_arrays takes them back; a checkpoint from before 2026-12-18 without
+    ``sensor_force`` loads with that buffer None; an unknown or missing buffer is refused naming the file."""
+    from dem_warp.errors import OutputError
+    rec = RunRecord.empty(samples=4, channels=3, snapshots=2, particles=5)
+    a = rec.to_arrays()
+    assert set(a) == {"pressure", "stress", "board_force", "bond_count", "offset", "sample", "sensor_ref",
+                      "sensor_disp", "sensor_force", "snap_x", "snap_v", "snap_f", "snap_load", "snap_done"}
+    assert a["sample"].tolist() == [0] and a["pressure"].shape == (4, 3) and a["stress"].shape == (4, 3, 6)
+    assert a["snap_x"].shape == (2, 5, 3) and a["snap_x"].dtype == np.float32 and a["bond_count"].tolist() == [-1] * 4
+    old = {k: v for k, v in a.items() if k != "sensor_force"}
+    back = RunRecord.from_arrays(old, "old.ckpt.nc")
+    assert back.sensor_force is None and "sensor_force" not in back.to_arrays()
+    with pytest.raises(OutputError, match=r"x\.ckpt\.nc: unknown record buffer 'surprise'"):
+        RunRecord.from_arrays(dict(a, surprise=np.zeros(1)), "x.ckpt.nc")
+    with pytest.raises(OutputError, match=r"x\.ckpt\.nc: no record buffer 'pressure'"):
+        RunRecord.from_arrays({k: v for k, v in a.items() if k != "pressure"}, "x.ckpt.nc")
 
 
 def test_subset_renumbers_neighbours_and_bonds():

@@ -82,7 +82,7 @@ def test_a_stop_before_the_first_periodic_checkpoint_keeps_the_sensor_relaxation
     with pytest.raises(KeyboardInterrupt):
         r.execute()
     ck = checkpoint.RunCheckpoint.load(tmp / "early.ckpt.nc")
-    assert int(ck.record["sample"][0]) == 0
+    assert ck.record.samples == 0
     relax_steps = round(cfg.time.sensor_relax_time / cfg.dt)
     assert int(np.asarray(ck.arrays["step_count"])[0]) == relax_steps  # the relaxed, bonded bed
     msgs = []
@@ -160,7 +160,7 @@ def test_sigterm_stops_at_the_next_sample_with_a_checkpoint_there(tiny_prepared,
     monkeypatch.setattr(Solver, "advance", advance)
     assert signal.getsignal(signal.SIGTERM) is before
     ck = checkpoint.RunCheckpoint.load(tmp / "term.ckpt.nc")
-    n = int(ck.record["sample"][0])
+    n = ck.record.samples
     part = xr.open_dataset(tmp / "term.nc")
     assert part.sizes["time"] == n and n % 50 != 0  # the checkpoint is the stop's own
     part.close()
