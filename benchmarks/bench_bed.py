@@ -30,7 +30,7 @@ CONTACT_LOAD = False
 """Solver.contact_load of the beds build() makes (--contact-load: True)."""
 
 
-def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice", layout="full"):
+def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice"):
     side = int(round(n ** (1 / 3)))
     nx, ny = side, side
     nz = int(np.ceil(n / (nx * ny)))
@@ -51,7 +51,7 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="la
         b.add_wall(dw.Wall(name, v, t, "plastic"))
     model = b.finalize(device)
     state = model.state()
-    solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads, **({"layout": layout} if threads else {}))
+    solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads)
     solver.contact_load = CONTACT_LOAD
     if slot_major is not None:
         solver.slot_major = slot_major  # the study scene's step (below the bond stability bound)
@@ -80,13 +80,12 @@ def time_blocks(solver, state, contacts, bonds, steps, warmup, repeat, device) -
     return float(np.median(times)), (contacts.rebuild_count - r0) / repeat
 
 
-def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice",
-            layout="full"):
+def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice"):
     """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
 
     Each block is one ``Solver.advance`` call: with graphs, one captured graph
     of ``steps`` steps (captured in the warm-up), replayed."""
-    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order, layout)
+    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order)
     el, rebuilds = time_blocks(solver, state, contacts, bl, steps, warmup, repeat, device)
     nb = bl.count / model.particle_count if bl else 0.0
     return dict(n=model.particle_count, bonds_per_particle=2 * nb, steps=steps, seconds=el,
@@ -98,12 +97,12 @@ def paired(n, device, bonds, steps, warmup, repeat, configs, order="lattice"):
     """The configurations' blocks alternated round by round (each round times one block of each, in order),
     so that a machine whose speed drifts -- this project's 2-core VM runs one thread at times twice as fast as
     at others (BENCHMARKS.md) -- slows every configuration of a round alike.  ``configs``: (label, graph,
-    threads, layout) tuples, the first the reference.  Returns one dict per configuration: the median
+    threads) tuples, the first the reference.  Returns one dict per configuration: the median
     particle-steps/s and the median, 25th and 75th percentile over the rounds of its speed over the
     reference's in the same round."""
     runs = []
-    for label, graph, threads, layout in configs:
-        model, state, solver, contacts, bl = build(n, device, bonds, graph, None, threads, order, layout)
+    for label, graph, threads in configs:
+        model, state, solver, contacts, bl = build(n, device, bonds, graph, None, threads, order)
         solver.advance(state, contacts, bl, warmup)
         solver.advance(state, contacts, bl, steps)  # captures the block's graph where graphs are on
         runs.append((label, model, state, solver, contacts, bl))
@@ -138,11 +137,7 @@ def main(argv=None):
     ap.add_argument("--layout", choices=["auto", "slot", "particle", "both"], default="auto",
                     help="neighbour-slot storage order (auto: the device's default, slot-major on CUDA)")
     ap.add_argument("--threads", type=int, nargs="+", default=[0],
-                    help="CPU threads of a step (Solver(threads=N), 8 slices, full list; 0: the default serial step)")
-    ap.add_argument("--thread-layout", choices=["full", "half", "slab", "both", "all"], default="full",
-                    help="neighbour list of the threaded step (Solver(layout=...)): full (gather), half (each pair "
-                         "once, cross-slice reactions buffered) or slab (each pair once, coloured slabs); both: "
-                         "full and half; all: the three")
+                    help="CPU threads of a step (Solver(threads=N): the slab layout; 0: the default serial step)")
     ap.add_argument("--contact-load", action="store_true", help="sum the particles' contact loads every step "
                                                                   "(Solver.contact_load; a run does so only for its snapshots)")
     ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
@@ -161,7 +156,7 @@ def main(argv=None):
           + f"  contact loads {'every step' if CONTACT_LOAD else 'off (a run between snapshots)'}"
           + ("  (* random particle order)" if a.order != "lattice" else ""))
     if a.paired:
-        configs = [("serial (default)", None, None, "full")] + [(f"threads={t} (slab)", None, t, "slab")
+        configs = [("serial (default)", None, None)] + [(f"threads={t} (slab)", None, t)
                                                                 for t in a.threads if t]
         print(f"{'mode':<10} {'configuration':<18} {'particles':>10} {'bonds/p':>8} {'steps':>6} "
               f"{'particle-steps/s':>17} {'x serial, median (IQR) of ' + str(a.repeat) + ' rounds':>36}")
@@ -177,13 +172,10 @@ def main(argv=None):
     for n in a.n:
         for mode in a.modes:
             orders = ["lattice", "random"] if a.order == "both" else [a.order]
-            tls = {"both": ["full", "half"], "all": ["full", "half", "slab"]}.get(a.thread_layout, [a.thread_layout])
-            combos = [(g, l, t, o, tl) for g in graphs for l in layouts for t in a.threads for o in orders
-                      for tl in (tls if t else ["-"])]
-            for graph, sm, th, od, tl in combos:
-                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od,
-                            tl if th else "full")
-                print(f"{mode + ('*' if od == 'random' else ''):<10} {(f'{th}/{tl}' if th else '-'):>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
+            combos = [(g, l, t, o) for g in graphs for l in layouts for t in a.threads for o in orders]
+            for graph, sm, th, od in combos:
+                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od)
+                print(f"{mode + ('*' if od == 'random' else ''):<10} {(f'{th}' if th else '-'):>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
                       f"{r['steps']:>6} {r['seconds']:>9.3f} {r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
 
 

@@ -37,8 +37,7 @@ def main():
                                                           "N > 1 one row per kernel and thread, [k] (0: serial)")
     a = ap.parse_args()
     wp.init()
-    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False, threads=a.threads or None,
-                                               layout="slab" if a.threads else "full")
+    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False, threads=a.threads or None)
     for _ in range(20):
         solver.step(state, contacts, bl)
     wp.synchronize_device(a.device)

@@ -43,7 +43,7 @@ def block(solver, state, contacts, steps):
 
 def stage_shares(solver, state, contacts, steps):
     """Median seconds of each thread's segment k of the slab step, run alone, one after another (the solver's
-    own step, Solver._launch_step_slab, its runs' segments run in turn): shares[segment][thread]."""
+    own step, threaded.SlabStep.launch, its runs' segments run in turn): shares[segment][thread]."""
     times = []
     for _ in range(steps):
         row = []
@@ -56,7 +56,8 @@ def stage_shares(solver, state, contacts, steps):
                 per.append(time.perf_counter() - t0)
             row.append(per)
 
-        solver._launch_step_slab(state, contacts, solver._no_bonds, solver._no_halt, in_turn=in_turn)
+        solver.slab_step.launch(solver, state, contacts, solver._no_bonds, solver._no_halt, solver._steps_dev,
+                                in_turn=in_turn)
         times.append(row)
     return np.median(np.array(times), axis=0)
 
@@ -71,8 +72,7 @@ def main(argv=None):
     wp.init()
     runs = {}
     for label, threads in (("serial", None), ("1", 1), ("T", a.threads)):
-        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads, "lattice",
-                                                            "slab" if threads else "full")
+        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads, "lattice")
         solver.advance(state, contacts, None, 30)
         solver.advance(state, contacts, None, a.steps)
         runs[label] = (model, state, solver, contacts)

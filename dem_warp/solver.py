@@ -13,7 +13,6 @@ matching each particle's old and new neighbour ids.
 """
 from __future__ import annotations
 
-import threading
 import warnings
 
 import numpy as np
@@ -21,11 +20,11 @@ import warp as wp
 
 from . import kernels as K
 from .contacts import Contacts
-from .crew import Crew
 from .errors import ConfigError, check_range
-from .bonds import MAX_SLICES, Bonds, bond_time_step_bound, unstable_dt_warning
+from .bonds import Bonds, bond_time_step_bound, unstable_dt_warning
 from .laws.bond import make_bond_params
 from .model import Model, State
+from .threaded import SlabStep
 
 AUTO_THREADS_MIN_PARTICLES = 10_000
 """Solver(threads="auto"): beds of at least this many particles step on every core; smaller ones serially
@@ -60,7 +59,7 @@ class Solver:
 
     def __init__(self, model: Model, dt: float | None = None, *, rayleigh_fraction: float | None = None,
                  skin: float | None = None, damping: float = 0.0, neighbor_capacity: int = 16, probes=None,
-                 graph: bool | None = None, threads: int | str | None = None, slices: int = 8, layout: str = "slab",
+                 graph: bool | None = None, threads: int | str | None = None, layout: str = "slab",
                  force_options: K.ForceOptions | None = None):
         self.model = model
         self.force_options = force_options if force_options is not None else K.options_from_environment()
@@ -106,309 +105,22 @@ class Solver:
         self._steps_dev = wp.zeros(1, dtype=int, device=model.device)
         self._no_halt = wp.zeros(1, dtype=int, device=model.device)
         self.threads = None
-        """CPU threads of a step (None: Warp's one); see _setup_threads."""
+        """CPU threads of a step (None: the serial step); ``threads=N`` steps in the slab layout of
+        dem_warp.threaded (bit-identical for any N)."""
+        self.slab_step = None
+        """The threaded CPU step (threaded.SlabStep) when ``threads`` is given, else None."""
+        self.layout = None
+        """"slab" with threads (the one threaded layout), else None."""
         if threads == "auto":
             threads = auto_threads(model)
         elif threads == 0:
             threads = None  # 0: the serial step, as None
-        if threads is not None:
-            self._setup_threads(threads, slices, layout)
-
-    def _setup_threads(self, threads, slices, layout="slab"):
-        """Threaded CPU steps: the particles (and bonds) are cut into ``slices`` fixed contiguous ranges, and
-        each stage of a step (bonds, forces, integration) launches its slices from ``threads`` Python threads
-        (Warp's CPU launch releases the GIL).  Race-free by layout: the full neighbour list (each particle
-        gathers its own forces; self.half = 0) and bond forces gathered, not added to both ends; the walls' and
-        probes' sums, the only shared targets, go to per-slice accumulators summed in slice order after the
-        stage.  The slices, not the threads, fix every rounding: any threads <= slices give bit-identical
-        results (tests/test_threads.py).  Graphs are off: a step is launched from Python.
-
-        ``layout = "half"``: the half neighbour list (each pair once, the CPU's serial layout, about half the
-        pair work of the full list) instead.  A pair's reaction on a particle of the same slice is added
-        directly; one on a later slice's particle (the list holds j > i) goes to this slice's reaction
-        buffers (slices x N), added to each particle in slice order after the force stage
-        (add_reactions_kernel).  Still no two threads write one value, and still bit-identical for any
-        threads <= slices.
-
-        ``layout = "slab"``: each pair once and no buffers -- the coloured schedule of :mod:`dem_warp.slabs`
-        (the bed in slabs across its longest axis, each thread a run of them, an even slab's work before that of
-        the odd ones beside it; every pair's and bond's reactions added directly, the walls' and probes' sums
-        one row per slab).  Bit-identical for
-        any number of threads (the slabs, fixed by the positions at each build, fix every rounding; ``slices``
-        is not used)."""
-        from concurrent.futures import ThreadPoolExecutor
-        m = self.model
-        if m.device.is_cuda:
-            raise ConfigError("threads", threads, "a CPU option (on CUDA every particle has its own thread)")
-        self.threads = int(check_range("threads", threads, 1))
-        if layout not in ("full", "half", "slab"):
-            raise ConfigError("layout", layout, '"full" (each particle gathers), "half" (each pair once, '
-                              'reaction buffers) or "slab" (each pair once, coloured slabs)')
         if layout != "slab":
-            self.slices = int(check_range("slices", slices, self.threads, MAX_SLICES))
-        self.layout = layout
-        self.half = {"full": 0, "half": 1, "slab": 2}[layout]
-        self.graph = False
-        self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-build")
-        if layout == "slab":
-            self._crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
-            self._even_done = [threading.Event() for _ in range(self.threads)]  # thread t's even segment has run
-            self._slab_key, self._slab_rows, self._plan = None, 0, None
-            self.reuse_launches = True
-            """The slab step replays its recorded launches until their key changes (_slab_plan); False records
-            them afresh every step (what an eager launch packs: tests compare the two bit for bit)."""
-            return
-        S, d = self.slices, m.device
-        nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
-        self._acc = self._accumulators((S, nw), (S, npr))
-        n = m.particle_count
-        self._react = None
-        if self.half:  # cross-slice reactions, one row per slice
-            self._react = (wp.zeros((S, n), dtype=wp.vec3, device=d), wp.zeros((S, n), dtype=wp.vec3, device=d),
-                           wp.zeros((S, n), dtype=float, device=d), wp.zeros((S, n), dtype=float, device=d))
-        self._slice_walls, self._slice_probes = [], []
-        wd = m.wall_data
-        for k in range(S):
-            self._slice_walls.append(K.walls_with_sums(wd, {name: self._acc[name][k] for name in K.WALL_SUMS}))
-            self._slice_probes.append(self._probes_with_sums(self._acc["moment_impulse"][k]))
-
-    def _accumulators(self, walls_shape, probes_shape) -> dict:
-        """The threaded step's own sums, one set per slice or slab row (summed in row order after the step):
-        walls' force, torque, impulse [N, N m, N s], face impulse [N s] of shape ``walls_shape``, probes'
-        moment impulse [N m s] of ``probes_shape``."""
-        d = self.model.device
-        out = {name: wp.zeros(walls_shape, dtype=wp.vec3, device=d) for name in ("force", "torque", "impulse")}
-        out["face_impulse"] = wp.zeros(walls_shape, dtype=float, device=d)
-        out["moment_impulse"] = wp.zeros(probes_shape, dtype=wp.mat33, device=d)
-        return out
-
-    def _probes_with_sums(self, moment_impulse):
-        """The solver's probes with their moment impulses summed into ``moment_impulse`` instead."""
-        p, pr = K.Probes(), self.probes
-        p.count, p.center, p.radius, p.particle_probe = pr.count, pr.center, pr.radius, pr.particle_probe
-        p.moment_impulse = moment_impulse
-        return p
-
-    def _slab_sums(self, rows: int):
-        """The slab layout's walls and probes with one row of sums per slab (at least ``rows`` rows)."""
-        if rows <= self._slab_rows:
-            return
-        m = self.model
-        rows = max(rows, 2 * self._slab_rows)
-        nw, npr = max(m.wall_data.count, 1), max(self.probes.count, 1)
-        self._acc = self._accumulators(rows * nw, rows * npr)
-        w = K.walls_with_sums(m.wall_data, self._acc)
-        self._slab_walls, self._slab_probes, self._slab_rows = w, self._probes_with_sums(self._acc["moment_impulse"]), rows
-
-    def _slab_schedule(self, contacts: Contacts, b: Bonds):
-        """The coloured schedule of the last build (dem_warp.slabs), made again after each build."""
-        from .slabs import schedule
-        key = (id(contacts), contacts._rebuilds_host, id(contacts.list), id(b), b.count)
-        if key != self._slab_key:
-            sch = schedule(contacts.slab.numpy(), b.pairs if b.count else None, self.threads,
-                           contacts.list.count.numpy())
-            d = self.model.device
-            self._slab = (sch, wp.array(sch.particles, dtype=int, device=d),
-                          wp.array(sch.bonds if len(sch.bonds) else np.zeros(1, np.int32), dtype=int, device=d),
-                          wp.array(sch.by_slab, dtype=int, device=d))
-            self._slab_sums(sch.slab_count)
-            self._slab_key = key
-        return self._slab
-
-    def _slab_plan(self, state: State, contacts: Contacts, b: Bonds, halt):
-        """The slab step's launches, recorded (K.recording) and kept until anything they were recorded with
-        changes: a build (a new schedule, the list swapped), the state, bonds, probes, halt flag, dt, damping,
-        skins, the contact-while-bonded and contact-load switches.  The recorded arguments are the ones the eager
-        launches would pack, so the step's bits are the same; the cache holds the objects of its key, so no id is
-        reused."""
-        sch, porder, border, sorder = self._slab_schedule(contacts, b)
-        key = (self._slab_key, id(state), id(b), b.count, id(self.probes), id(halt), self.dt, self.damping,
-               self.contact_while_bonded, self.contact_load, contacts.skin, contacts.wall_skin,
-               id(self._slab_walls), id(self._slab_probes), self.threads)
-        hit = self._plan
-        if hit is not None and hit[0] == key and self.reuse_launches:
-            return sch, hit[2]
-        m = self.model
-        contact_bonded = int(self.contact_while_bonded or b.count == 0)
-        plan = {}
-        with K.recording() as cmds:
-            if m.wall_data.count:
-                K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
-        plan["pre"] = cmds
-        plan["tasks"] = []
-        for t in range(self.threads):
-            per = []
-            lo, hi = sch.zero[t]
-            with K.recording() as zero:
-                if hi > lo:  # the force sums this thread's even work adds to first (slabs.Schedule.zero)
-                    K.launch_zero_sums(state, m, order=sorder, chunk=self.chunk, dim=self._dim(hi - lo), start=lo,
-                                       end=hi)
-            for (plo, phi), (blo, bhi) in sch.segments[t]:
-                with K.recording() as cmds:
-                    if bhi > blo:
-                        K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk,
-                                       halt=halt, dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=t,
-                                       order=border, slab=contacts.slab, contact_load=self.contact_load)
-                    if phi > plo:
-                        K.launch_forces(state, m, contacts, b, self._slab_probes, dt=self.dt, use_bonds=0,
-                                        contact_bonded=contact_bonded, half=2, chunk=self.chunk, halt=halt,
-                                        dim=self._dim(phi - plo), start=plo, end=phi, walls=self._slab_walls,
-                                        order=porder, contact_load=self.contact_load, options=self.force_options)
-                per.append(cmds)
-            per[0] = zero + per[0]  # zeroing, then the even segment
-            plan["tasks"].append(per)
-        plan["waits"] = sch.waits
-        blo, bhi = sch.far
-        with K.recording() as cmds:
-            if bhi > blo:  # bonds stretched across more than one slab: alone, after every thread's run
-                K.launch_bonds(state, m, b, self._slab_probes, dt=self.dt, direct=1, chunk=self.chunk, halt=halt,
-                               contact_load=self.contact_load,
-                               dim=self._dim(bhi - blo), start=blo, end=bhi, broken_slot=0, order=border,
-                               slab=contacts.slab)
-        plan["far"] = cmds
-        n, T = m.particle_count, self.threads
-        plan["integrate"] = []
-        if bhi > blo:  # far bonds run after the threads: the integration is a stage of its own, by index ranges
-            cut = np.linspace(0, n, T + 1).astype(int)
-            for k in range(T):
-                with K.recording() as cmds:
-                    K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
-                                       halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
-                                       end=int(cut[k + 1]))
-                plan["integrate"].append(cmds)
-        else:  # each thread integrates the slabs its odd work completed, at the end of its run (slabs)
-            for k, (lo, hi) in enumerate(sch.integrate):
-                with K.recording() as cmds:
-                    if hi > lo:
-                        K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
-                                           halt=halt, dim=self._dim(hi - lo), start=lo, end=hi, order=sorder)
-                plan["tasks"][k].append(cmds)
-        with K.recording() as cmds:
-            if m.free_walls:
-                K.launch_wall_free(state, m, dt=self.dt, halt=halt)
-            K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
-        plan["post"] = cmds
-        rows, wd, sums = sch.slab_count, m.wall_data, []
-        if wd.count:  # (destination, rows x sums, added or set): numpy views of the CPU arrays
-            nw = wd.count
-            for name, add in (("force", False), ("torque", False), ("impulse", True), ("face_impulse", True)):
-                acc = self._acc[name].numpy()
-                sums.append((getattr(wd, name).numpy()[:nw], acc[: rows * nw].reshape((rows, nw) + acc.shape[1:]), add))
-        if self.probes.count:
-            npr = self.probes.count
-            sums.append((self.probes.moment_impulse.numpy()[:npr],
-                         self._acc["moment_impulse"].numpy()[: rows * npr].reshape(rows, npr, 3, 3), True))
-        plan["sums"] = sums
-        self._plan = (key, (state, contacts, b, self.probes, halt, self._slab_walls, self._slab_probes), plan)
-        return sch, plan
-
-    def _launch_step_slab(self, state: State, contacts: Contacts, b: Bonds, halt, in_turn=None):
-        """One slab step's launches: every thread's run (dem_warp.slabs) at once, on the crew.  ``in_turn(task,
-        n)``: instead, each segment of the runs (zeroing + even, inner, boundary, integration) as a stage, its tasks
-        task(0) .. task(n - 1) run by ``in_turn`` (benchmarks/thread_budget.py runs and times them one after
-        another)."""
-        fan_out = self._crew.fan_out  # task k on the crew's worker k every stage: the tasks fix the bits
-        if contacts.half != 2:
-            raise ConfigError("Contacts.half", contacts.half, "2 with threads in the 'slab' layout (make the "
-                              "contacts with Solver.contacts, or restore them with checkpoint.restore_contacts)")
-        sch, plan = self._slab_plan(state, contacts, b, halt)
-        for c in plan["pre"]:
-            c.launch()
-        for a in self._acc.values():
-            a.zero_()  # (the particles' force sums: each thread zeroes its own, first in its run)
-
-        def run(cmds):
-            for c in cmds:
-                c.launch()
-
-        T, tasks, waits = self.threads, plan["tasks"], plan["waits"]
-        if in_turn is not None:  # each segment of every thread's run, one segment after another (benchmarks)
-            for k in range(max(map(len, tasks))):
-                in_turn(lambda t: run(tasks[t][k] if k < len(tasks[t]) else ()), T)
-        else:
-            done = self._even_done
-            for e in done:
-                e.clear()
-
-            def task(t):
-                seg = tasks[t]
-                try:
-                    run(seg[0])
-                finally:  # also after an error: no thread waits for ever (the error is raised after all end)
-                    done[t].set()
-                run(seg[1])
-                for u in waits[t]:
-                    done[u].wait()
-                for cmds in seg[2:]:
-                    run(cmds)
-            fan_out(task, T)
-        run(plan["far"])
-        # the walls' and probes' sums, row by row in slab order (CPU arrays: numpy views)
-        for dst, src, add in plan["sums"]:
-            if add:
-                dst += src.sum(0)
-            else:
-                dst[...] = src.sum(0)
-        integrate = plan["integrate"]
-        if integrate:  # (else at the end of the threads' runs)
-            (in_turn or fan_out)(lambda k: run(integrate[k]), T)
-        run(plan["post"])
-
-    def _launch_step_threaded(self, state: State, contacts: Contacts, b: Bonds, halt):
-        if self.layout == "slab":
-            return self._launch_step_slab(state, contacts, b, halt)
-        m = self.model
-        n = m.particle_count
-        if self.half != (self.layout == "half"):
-            raise ConfigError("Solver.half", self.half, f"{int(self.layout == 'half')} with threads in the "
-                              f"{self.layout!r} layout (set by Solver(layout=...))")
-        S = self.slices
-        cut = np.linspace(0, n, S + 1).astype(int)
-        if m.wall_data.count:
-            K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
-        for a in self._acc.values():
-            a.zero_()
-        if self.half:  # the half list adds into the sums: zero them and the reaction buffers
-            for a in (state.f, state.torque, state.rolling, state.load) + self._react:
-                a.zero_()
-
-        def run(stage):
-            list(self._pool.map(stage, range(S)))
-
-        if b.count:
-            bcut = np.linspace(0, b.count, S + 1).astype(int)
-            run(lambda k: K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=0, chunk=self.chunk, halt=halt,
-                                         dim=self._dim(bcut[k + 1] - bcut[k]), start=int(bcut[k]), end=int(bcut[k + 1]),
-                                         broken_slot=k, contact_load=self.contact_load))
-        react = self._react
-        run(lambda k: K.launch_forces(state, m, contacts, b, self._slice_probes[k], dt=self.dt, use_bonds=int(b.count > 0),
-                                      contact_load=self.contact_load,
-                                      contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half,
-                                      chunk=self.chunk, halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
-                                      end=int(cut[k + 1]), walls=self._slice_walls[k],
-                                      react=tuple(a[k] for a in react) if react else None, options=self.force_options))
-        if react:
-            run(lambda k: K.launch_add_reactions(state, m, react, slices=S, chunk=self.chunk, halt=halt,
-                                                 dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
-                                                 end=int(cut[k + 1])))
-        # the walls' and probes' sums, in slice order (CPU arrays: numpy views)
-        wd = m.wall_data
-        if wd.count:
-            acc = {k: v.numpy() for k, v in self._acc.items()}
-            nw = wd.count
-            wd.force.numpy()[:nw] = acc["force"][:, :nw].sum(0)
-            wd.torque.numpy()[:nw] = acc["torque"][:, :nw].sum(0)
-            wd.impulse.numpy()[:nw] += acc["impulse"][:, :nw].sum(0)
-            wd.face_impulse.numpy()[:nw] += acc["face_impulse"][:, :nw].sum(0)
-        if self.probes.count:
-            self.probes.moment_impulse.numpy()[: self.probes.count] += \
-                self._acc["moment_impulse"].numpy()[:, : self.probes.count].sum(0)
-        run(lambda k: K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk,
-                                         halt=halt, dim=self._dim(cut[k + 1] - cut[k]), start=int(cut[k]),
-                                         end=int(cut[k + 1])))
-        if m.free_walls:
-            K.launch_wall_free(state, m, dt=self.dt, halt=halt)
-        K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
+            raise ConfigError("layout", layout, '"slab" (the one threaded layout; "full" and "half" were removed on '
+                              '2026-12-23: the slab layout was the fastest, BENCHMARKS.md)')
+        if threads is not None:
+            self.slab_step = SlabStep(model, threads)
+            self.threads, self.layout, self.half, self.graph = self.slab_step.threads, "slab", 2, False
 
     def _dim(self, n: int) -> int:
         return (n + self.chunk - 1) // self.chunk
@@ -450,8 +162,8 @@ class Solver:
     def rebuild(self, state: State, c: Contacts):
         """Rebuild the neighbour list now (grows capacity on overflow): Contacts.rebuild, on the step's
         threads when it has them (the same list)."""
-        if self.threads is not None:
-            c.rebuild(state, self.probes, pool=self._pool, threads=self.threads)
+        if self.slab_step is not None:
+            c.rebuild(state, self.probes, pool=self.slab_step.pool, threads=self.threads)
         else:
             c.rebuild(state, self.probes)
 
@@ -540,8 +252,8 @@ class Solver:
         return cap.graph
 
     def _launch_step(self, state: State, contacts: Contacts, b: Bonds, halt):
-        if self.threads is not None:
-            return self._launch_step_threaded(state, contacts, b, halt)
+        if self.slab_step is not None:
+            return self.slab_step.launch(self, state, contacts, b, halt, self._steps_dev)
         m = self.model
         n = m.particle_count
         if m.wall_data.count:

@@ -12,10 +12,10 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, far_bond=False, load=False):
+def scene(threads, half=None, steps=300, layout="slab", changes=(), reuse=True, far_bond=False, load=False):
     """A jittered lattice over an oscillating floor in a box, bonds in the lowest layer, two probes; runs
     ``steps`` steps (several neighbour-list rebuilds; each of ``changes``, f(solver), at equal intervals
-    between) and returns the state and the readings.  ``reuse``: the slab layout's Solver.reuse_launches;
+    between) and returns the state and the readings.  ``reuse``: the slab step's SlabStep.reuse_launches;
     ``far_bond``: one more bond, corner to corner of the lattice (ends many slabs apart); ``load``: state.load
     among the results."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
@@ -35,8 +35,8 @@ def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, 
     solver = dw.Solver(model, dt=2e-5, probes=probes, threads=threads, **({"layout": layout} if threads else {}))
     if half is not None:
         solver.half = half
-    if layout == "slab" and threads:
-        solver.reuse_launches = reuse
+    if threads:
+        solver.slab_step.reuse_launches = reuse
     state = model.state()
     c = solver.contacts(state)
     bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
@@ -53,8 +53,8 @@ def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, 
             changes[k - 1](solver)
         solver.advance(state, c, bonds, int(cut[k + 1] - cut[k]))
     wd = model.wall_data
-    if layout == "slab" and threads:
-        sch, plan = solver._slab_plan(state, c, bonds, solver._no_halt)
+    if threads:
+        sch, plan = solver.slab_step.plan(solver, state, c, bonds, solver._no_halt, solver._steps_dev)
         assert (sch.far[1] > sch.far[0]) == far_bond and bool(plan["integrate"]) == far_bond
     return {"x": state.x.numpy(), "v": state.v.numpy(), "w": state.omega.numpy(), "f": state.f.numpy(),
             "t": state.time.numpy(), "wall_force": wd.force.numpy(), "wall_impulse": wd.impulse.numpy(),
@@ -63,16 +63,15 @@ def scene(threads, half=None, steps=300, layout="full", changes=(), reuse=True, 
             "pairs": c.pairs(), **({"load": state.load.numpy()} if load else {})}
 
 
-@pytest.mark.parametrize("layout", ["full", "half", "slab"])
-def test_any_thread_count_gives_the_same_bits(layout):
-    """threads = 1, 2 and 3 (8 slices each): every array bit for bit -- particles, wall and probe sums,
-    bonds -- over 300 steps with bonds, moving walls, probes and neighbour-list rebuilds, in the three layouts
-    (full list; half list with cross-slice reaction buffers; coloured slabs).  A race (two threads writing
-    one particle, or one wall's sum) would show as differing last bits."""
-    ref = scene(1, layout=layout)
+def test_any_thread_count_gives_the_same_bits():
+    """threads = 1, 2 and 3: every array bit for bit -- particles, wall and probe sums, bonds -- over 300
+    steps with bonds, moving walls, probes and neighbour-list rebuilds, in the slab layout (the one threaded
+    layout; the full-list and reaction-buffer layouts this test also covered were removed on 2026-12-23).  A
+    race (two threads writing one particle, or one wall's sum) would show as differing last bits."""
+    ref = scene(1)
     assert ref["rebuilds"] >= 2 and np.abs(ref["probe"]).max() > 0 and np.abs(ref["wall_impulse"]).max() > 0
     for threads in (2, 3):
-        out = scene(threads, layout=layout)
+        out = scene(threads)
         for k in ref:
             np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
 
@@ -120,40 +119,12 @@ def test_slab_integration_follows_completed_slabs():
                 assert s.owner[u - u % 2] == t, (n_slab, threads, t, u)
 
 
-def test_threaded_particles_equal_the_serial_full_list_step():
-    """The threaded step is the serial full-list step (half = 0, bonds gathered) cut into slices: the
-    particles' state is bit-identical to it; only the walls' and probes' sums, added in another order,
-    may differ in the last bits: |a - b| <= N eps max|a| (float32, N particles)."""
-    thr = scene(2)
-    ser = scene(None, half=0)
-    for k in ("x", "v", "w", "f", "bond_fn", "pairs"):
-        np.testing.assert_array_equal(thr[k], ser[k], err_msg=k)
-    n = len(thr["x"])
-    for k in ("wall_force", "wall_impulse", "probe"):
-        a, b = np.asarray(thr[k], float), np.asarray(ser[k], float)
-        np.testing.assert_allclose(a, b, rtol=0, atol=n * 1.2e-7 * np.abs(a).max(), err_msg=k)
-
-
-def test_threaded_half_list_equals_the_serial_half_list_step_to_rounding():
-    """The half-list threaded step adds a particle's cross-slice reactions after its own sums (the serial
-    step adds them as they come), a different order of float32 additions: after 2 steps the forces agree
-    within 16 eps max|f| and the velocities within 8 eps max|v| (a few additions of ~eps each), the neighbour
-    pairs exactly.  (Later, a contact that opens or closes on one side of a rounding turns ulps into
-    forces: this bed of nearly touching particles diverges from step 5 on, as any two summation orders do.)"""
-    thr = scene(2, steps=2, layout="half")
-    ser = scene(None, half=1, steps=2)
-    np.testing.assert_array_equal(thr["pairs"], ser["pairs"])
-    eps = 1.2e-7
-    for k, m in (("f", 16), ("v", 8), ("w", 8), ("x", 2)):
-        a, b = np.asarray(thr[k], float), np.asarray(ser[k], float)
-        np.testing.assert_allclose(a, b, rtol=0, atol=m * eps * np.abs(b).max(), err_msg=k)
-    assert not np.array_equal(thr["f"], ser["f"])  # the orders do differ: the comparison is not trivial
-
-
 def test_slab_layout_equals_the_serial_half_list_step_to_rounding():
     """The slab layout holds the same pairs as the serial half list (each once, some in the other particle's
     row) and adds the same terms in another order: after 2 steps forces within 16 eps max|f|, velocities
-    within 8 eps max|v| (as for the half layout above), the pair set exactly."""
+    within 8 eps max|v| (a few float32 additions of ~eps each), the pair set exactly.  (Later, a contact that
+    opens or closes on one side of a rounding turns ulps into forces: this bed of nearly touching particles
+    diverges from step 5 on, as any two summation orders do.)"""
     thr = scene(2, steps=2, layout="slab")
     ser = scene(None, half=1, steps=2)
     key = lambda p: set(map(tuple, np.sort(np.asarray(p), axis=1)))
@@ -167,7 +138,7 @@ def test_slab_layout_equals_the_serial_half_list_step_to_rounding():
 
 def test_slab_step_replaying_its_recorded_launches_equals_launches_packed_afresh_each_step():
     """The slab step records its launches once and replays them until a build, the bonds, dt, damping or the
-    contact switch change (Solver._slab_plan); recording them afresh every step (reuse_launches = False: the
+    contact switch change (SlabStep.plan); recording them afresh every step (reuse_launches = False: the
     arguments an eager launch packs) gives the same bits over 300 steps with rebuilds, bonds, a moving floor
     and probes, with damping, then the contact switch changed on the way."""
     def damp(solver):
@@ -300,10 +271,9 @@ def test_threads_are_a_cpu_option_with_valid_counts():
     with pytest.raises(ConfigError, match="threads"):
         dw.Solver(model, dt=1e-6, threads=-1)
     assert dw.Solver(model, dt=1e-6, threads=0).threads is None  # 0: the serial step
-    with pytest.raises(ConfigError, match="slices"):
-        dw.Solver(model, dt=1e-6, threads=4, slices=2, layout="full")
-    with pytest.raises(ConfigError, match="layout"):
-        dw.Solver(model, dt=1e-6, threads=2, layout="diagonal")
+    for gone, threads in (("full", 2), ("half", 2), ("diagonal", 2), ("full", None)):  # the one threaded layout
+        with pytest.raises(ConfigError, match="layout.*slab"):
+            dw.Solver(model, dt=1e-6, threads=threads, layout=gone)
 
 
 def test_fan_out_runs_task_zero_here_and_waits_for_every_task_before_raising():
@@ -322,7 +292,7 @@ def test_fan_out_runs_task_zero_here_and_waits_for_every_task_before_raising():
         done.append(k)
 
     with pytest.raises(ValueError, match="task 1"):
-        solver._crew.fan_out(task, 3)
+        solver.slab_step.crew.fan_out(task, 3)
     here = threading.get_ident()
     assert where[0] == here and where[1] != here and where[2] != here  # 1 and 2 on the pool
     assert sorted(done) == [0, 2]  # both other tasks ended before the error came back
@@ -335,7 +305,7 @@ def test_a_failing_even_segment_comes_back_as_its_error_and_no_thread_waits_for_
     import threading
     model, state, solver, c, bonds = _slab_bed(2)
     solver.advance(state, c, bonds, 2)
-    sch, plan = solver._slab_plan(state, c, bonds, solver._no_halt)
+    sch, plan = solver.slab_step.plan(solver, state, c, bonds, solver._no_halt, solver._steps_dev)
     waiter = next(t for t, w in enumerate(sch.waits) if w)
     failing = sch.waits[waiter][0]
 
@@ -347,7 +317,7 @@ def test_a_failing_even_segment_comes_back_as_its_error_and_no_thread_waits_for_
 
     def step():
         try:
-            solver._launch_step_slab(state, c, bonds, solver._no_halt)
+            solver.slab_step.launch(solver, state, c, bonds, solver._no_halt, solver._steps_dev)
         except RuntimeError as e:
             out["error"] = str(e)
     watchdog = threading.Thread(target=step, daemon=True)
@@ -355,7 +325,7 @@ def test_a_failing_even_segment_comes_back_as_its_error_and_no_thread_waits_for_
     watchdog.join(60.0)
     assert not watchdog.is_alive(), "the step hung"
     assert out.get("error") == f"even segment of thread {failing} failed"
-    solver._crew.close()  # its worker ends now, not when collected during a later test
+    solver.slab_step.crew.close()  # its worker ends now, not when collected during a later test
 
 
 def test_auto_threads_step_big_beds_on_every_core_and_small_ones_serially(monkeypatch):
@@ -536,7 +506,7 @@ def test_crew_runs_task_k_on_its_own_worker_every_stage_and_ends_its_workers():
     assert threading.active_count() == before - 2
 
 
-@pytest.mark.parametrize("threads,layout", [(None, "full"), (2, "full"), (2, "half"), (2, "slab")])
+@pytest.mark.parametrize("threads,layout", [(None, "slab"), (2, "slab")])
 def test_contact_load_off_changes_no_motion_and_reads_zero(threads, layout):
     """Solver.contact_load = False skips the contact-load sums: every other array of the 300-step scene (bonds,
     walls, probes, rebuilds) bit for bit as with the sums, and state.load reads 0; on, it is the magnitudes

@@ -11,5 +11,5 @@ for r in $(seq "$R"); do
     python -c "print(f'liggghts  np={$np}  {$N * 300 / $t:.3e} particle-steps/s  ({$t} s for 300 steps)')"
   done
   python benchmarks/bench_bed.py --device cpu --n "$N" --modes unbonded --steps 300 --repeat 1 --warmup 30 \
-    --threads 0 2 --thread-layout slab 2>/dev/null | awk '/^unbonded/ {print "dem_warp  threads=" $2 "  " $9 " particle-steps/s"}'
+    --threads 0 2 2>/dev/null | awk '/^unbonded/ {print "dem_warp  threads=" $2 "  " $9 " particle-steps/s"}'
 done
