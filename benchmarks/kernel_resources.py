@@ -96,7 +96,7 @@ def main(argv=None):
     # plane -- CUDA's default is with it since 2026-12-23: forces.ForceOptions.plates), each its
     # own module (forces.force_kernel_for), then the modules of the other kernels
     mods = [(f"forces[probes={int(p)},bond check={int(c)},plates={int(pl)}]",
-             F.force_kernel_for(0, False, p, c, plates=pl).module)
+             F.force_kernel_for(0, p, c, plates=pl).module)
             for pl in (False, True) for p in (False, True) for c in (False, True)]
     mods += [(m.__name__.split(".")[-1], m) for m in (F, dem_warp.kernels.bonds, dem_warp.kernels.integrate,
                                                        dem_warp.kernels.neighbors, dem_warp.kernels.walls,

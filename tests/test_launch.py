@@ -37,7 +37,7 @@ def test_force_kernel_launch_bounds_follow_the_environment():
     import sys
     code = ("import warp as wp; wp.config.quiet = True; import dem_warp.kernels.forces as F; "
             "o = F.options_from_environment(); "
-            "print(F.force_kernel_for(0, False, True, True, blocks=o.blocks).options.get('launch_bounds'))")
+            "print(F.force_kernel_for(0, True, True, blocks=o.blocks).options.get('launch_bounds'))")
     for value, expected in (("2", "(256, 2)"), ("0", "None"), (None, "(256, 3)")):
         env = {k: v for k, v in __import__("os").environ.items() if k != "DEM_WARP_FORCE_BLOCKS"}
         if value is not None:
@@ -77,15 +77,13 @@ def test_force_options_are_a_solver_option_and_nothing_is_read_at_import(monkeyp
 
 
 def test_force_kernel_variants_and_their_contract():
-    """force_kernel_for makes one kernel per configuration, the same object when asked again; a split of the
-    reactions only goes with the half list; launch_forces refuses a list layout its arguments contradict."""
-    a = K.force_kernel_for(1, False, False, True)
-    assert K.force_kernel_for(1, False, False, True) is a
-    assert K.force_kernel_for(1, False, True, True) is not a and K.force_kernel_for(2, False, False, True) is not a
-    with pytest.raises(ValueError, match="split only with 1"):
-        K.force_kernel_for(2, True, False, False)
+    """force_kernel_for makes one kernel per configuration, the same object when asked again, and refuses a
+    list layout that is none of 0, 1, 2; launch_forces refuses a list layout its arguments contradict."""
+    a = K.force_kernel_for(1, False, True)
+    assert K.force_kernel_for(1, False, True) is a
+    assert K.force_kernel_for(1, True, True) is not a and K.force_kernel_for(2, False, True) is not a
     with pytest.raises(ValueError, match="half is 0, 1 or 2"):
-        K.force_kernel_for(3, False, False, False)
+        K.force_kernel_for(3, False, False)
     with pytest.raises(ValueError, match="order goes with half = 2"):
         K.launch_forces(None, None, None, None, None, dt=1e-5, use_bonds=0, contact_bonded=1, half=2, chunk=1,
                         halt=None, dim=1)
@@ -118,15 +116,15 @@ def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_as_the_options_say():
     probes = K.Probes()
     probes.count = 0
     off = F.ForceOptions(blocks=2, plates=False)
-    assert F.force_variant(1, probes, 1, device="cpu", options=off) is K.force_kernel_for(1, False, False, False, True,
+    assert F.force_variant(1, probes, 1, device="cpu", options=off) is K.force_kernel_for(1, False, False, True,
                                                                                              True, 0)
-    assert F.force_variant(1, probes, 1, device="cpu") is not K.force_kernel_for(1, False, False, False, True, False)
+    assert F.force_variant(1, probes, 1, device="cpu") is not K.force_kernel_for(1, False, False, True, False)
     if wp.is_cuda_available():
         assert F.force_variant(0, probes, 1, device="cuda:0", options=off) is K.force_kernel_for(
-            0, False, False, False, True, False, 2)
+            0, False, False, True, False, 2)
         on = F.ForceOptions(blocks=3, plates=True)
         assert F.force_variant(0, probes, 1, device="cuda:0", options=on) is K.force_kernel_for(
-            0, False, False, False, True, True, 3)
+            0, False, False, True, True, 3)
 
 
 def test_probes_change_no_particle_bit(device):

@@ -21,16 +21,13 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                   pairs: wp.array(dtype=PairParams), material_count: int, nbr: NeighborList, bonds: BondList,
                   contact_bonded: int, probes: Probes, probe: int, dt: float, f_out: wp.array(dtype=wp.vec3),
                   t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
-                  half: int, n_end: int, fr_out: wp.array(dtype=wp.vec3), tr_out: wp.array(dtype=wp.vec3),
-                  rr_out: wp.array(dtype=float), lr_out: wp.array(dtype=float), row: int,
-                  split: int, any_probes: int, want_load: int,
+                  half: int, row: int, any_probes: int, want_load: int,
                   f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
-    order as a single loop, so the bits do not change); with half != 0 the reactions go to j by atomics: into
-    the outputs, or with ``split`` when j >= n_end into the reaction buffers *r_out (a threaded step's
-    cross-slice sums); with ``any_probes`` a probe's share of j's moment into the probe sums' row ``row`` (a
+    order as a single loop, so the bits do not change); with half != 0 the reactions go to j by atomics, into
+    the outputs; with ``any_probes`` a probe's share of j's moment into the probe sums' row ``row`` (a
     slab's, in the slab layout; else 0); with ``want_load`` the contact force magnitudes into the loads.  The
-    kernel passes half, contact_bonded, split, any_probes and want_load as constants of its variant
+    kernel passes half, contact_bonded, any_probes and want_load as constants of its variant
     (force_kernel_for), so the compiler drops the code they switch off."""
     f = f_in
     tq = tq_in
@@ -71,18 +68,11 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             if probe >= 0:
                 sig += wp.outer(li * n, fc)
             if half != 0:
-                if split == 0 or j < n_end:  # j in this launch's range: its sums directly
-                    wp.atomic_add(f_out, j, -fc)
-                    wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
-                    wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
-                    if want_load != 0:
-                        wp.atomic_add(load_out, j, wp.length(fc))
-                else:  # beyond it (a threaded step's later slice): this slice's reaction buffers
-                    wp.atomic_add(fr_out, j, -fc)
-                    wp.atomic_add(tr_out, j, wp.cross(lj * n, ft))
-                    wp.atomic_add(rr_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
-                    if want_load != 0:
-                        wp.atomic_add(lr_out, j, wp.length(fc))
+                wp.atomic_add(f_out, j, -fc)
+                wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
+                wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
+                if want_load != 0:
+                    wp.atomic_add(load_out, j, wp.length(fc))
                 if any_probes != 0 and probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
@@ -303,26 +293,26 @@ def options_from_environment() -> ForceOptions:
 
 
 @functools.lru_cache(maxsize=None)
-def force_kernel_for(half: int, split: bool, probes: bool, check_bonded: bool, load: bool = True, plates: bool = True,
+def force_kernel_for(half: int, probes: bool, check_bonded: bool, load: bool = True, plates: bool = True,
                      blocks: int = 0):
     """The force kernel specialised for one configuration (each its own module, compiled on first use): the
     neighbour list ``half`` (0 full, gather; 1 half, reactions by atomics; 2 the slab layout's half list in
-    slab order), ``split`` reactions beyond the launch's range into the reaction buffers (the threaded half
-    layout), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
+    slab order), whether there are ``probes``, and ``check_bonded`` (contact_bonded == 0 with bonds: a bonded pair's
     contact skipped), whether it sums each particle's contact ``load`` (state.load; 0 without), and whether a
     plate's contacts take its face's plane (``plates``; else every wall contact by the BVH query), and the CUDA launch bounds
     ``blocks`` (ForceOptions; 0: none).  The code a
     configuration switches off is not compiled in: measured on the 25 000-particle bench bed (this 2-core CPU,
-    2026-12-18), the probes', bond check's and reaction buffers' code, never run there, cost the generic kernel
+    2026-12-18), the probes' and bond check's code (and then the reaction buffers' of a threaded layout removed
+    since), never run there, cost the generic kernel
     ~5-9 % of its time (BENCHMARKS.md).  force_variant picks the variant of a launch's arguments."""
-    HALF, SPLIT, PROBES, CONTACT_BONDED = int(half), int(bool(split)), int(bool(probes)), int(not check_bonded)
+    HALF, PROBES, CONTACT_BONDED = int(half), int(bool(probes)), int(not check_bonded)
     LOAD, PLATES = int(bool(load)), int(bool(plates))
-    if HALF not in (0, 1, 2) or (SPLIT and HALF != 1):
-        raise ValueError(f"force_kernel_for: half = {half}, split = {split}; half is 0, 1 or 2, split only with 1")
-    return _make_force_kernel(HALF, SPLIT, PROBES, CONTACT_BONDED, LOAD, PLATES, int(blocks))
+    if HALF not in (0, 1, 2):
+        raise ValueError(f"force_kernel_for: half = {half}; half is 0, 1 or 2")
+    return _make_force_kernel(HALF, PROBES, CONTACT_BONDED, LOAD, PLATES, int(blocks))
 
 
-def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int, BLOCKS: int):
+def _make_force_kernel(HALF: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int, BLOCKS: int):
     @wp.kernel(enable_backward=False, module="unique", launch_bounds=(256, BLOCKS) if BLOCKS > 0 else None)
     def force_kernel(
         x: wp.array(dtype=wp.vec3),
@@ -346,10 +336,6 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
         t_out: wp.array(dtype=wp.vec3),
         roll_out: wp.array(dtype=float),
         load_out: wp.array(dtype=float),
-        fr_out: wp.array(dtype=wp.vec3),
-        tr_out: wp.array(dtype=wp.vec3),
-        rr_out: wp.array(dtype=float),
-        lr_out: wp.array(dtype=float),
         order: wp.array(dtype=int),
         slab: wp.array(dtype=int),
         n_items: int,
@@ -371,9 +357,6 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
         tid = wp.tid()
         if halt[0] != 0:
             return
-        n_end = n_items
-        if wp.static(HALF) == 2:
-            n_end = 2147483647
         for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
             i = t
             row = int(0)
@@ -398,9 +381,8 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
             # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
             f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
                                                    material_count, nbr, bonds, wp.static(CONTACT_BONDED), probes, probe,
-                                                   dt, f_out, t_out, roll_out, load_out, wp.static(HALF), n_end, fr_out,
-                                                   tr_out, rr_out, lr_out, row, wp.static(SPLIT), wp.static(PROBES),
-                                                   wp.static(LOAD), f, tq, roll, load, sig)
+                                                   dt, f_out, t_out, roll_out, load_out, wp.static(HALF), row,
+                                                   wp.static(PROBES), wp.static(LOAD), f, tq, roll, load, sig)
             if wp.static(PLATES) != 0:
                 f, tq, roll, load, sig = wall_contacts_plates(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs,
                                                               material_count, walls, wall_shear, wall_mask, probe, dt,
@@ -432,7 +414,7 @@ def _make_force_kernel(HALF: int, SPLIT: int, PROBES: int, CONTACT_BONDED: int, 
 # --------------------------------------------------------------------------- integration
 
 
-def force_variant(half: int, probes, contact_bonded: int, react: bool = False, contact_load: bool = True,
+def force_variant(half: int, probes, contact_bonded: int, contact_load: bool = True,
                   device=None, options: ForceOptions | None = None):
     """The force kernel a launch with these arguments on ``device`` runs (force_kernel_for): launch_forces', and
     the one Solver loads before a CUDA graph capture.  On the CPU plates by their plane and no launch bounds; on
@@ -442,24 +424,22 @@ def force_variant(half: int, probes, contact_bonded: int, react: bool = False, c
     else:
         opts = options if options is not None else options_from_environment()
         plates, blocks = opts.plates, opts.blocks
-    return force_kernel_for(half, react, probes.count > 0, contact_bonded == 0, contact_load, plates, blocks)
+    return force_kernel_for(half, probes.count > 0, contact_bonded == 0, contact_load, plates, blocks)
 
 
 def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, contact_bonded, half, chunk, halt, dim,
-                  start=0, end=None, walls=None, react=None, order=None, contact_load=True, options=None):
-    """The force kernel (its variant for ``half``, react, the probes and contact_bonded: force_kernel_for): contact,
+                  start=0, end=None, walls=None, order=None, contact_load=True, options=None):
+    """The force kernel (its variant for ``half``, the probes and contact_bonded: force_kernel_for): contact,
     wall and (use_bonds) gathered bond forces on the particles [start, end) (default
     all) into state.f/torque/rolling/load; the walls' sums into ``walls`` (default model.wall_data); with the
-    half list, reactions on particles >= end into ``react`` = (f, torque, rolling, load) buffers (default the
-    state's own: a serial step has none beyond its end).  ``order`` (the slab layout): the particles
+    half list, each pair's reaction on its partner into the same sums.  ``order`` (the slab layout): the particles
     order[start:end] instead, the walls' and probes' sums into the rows of their slabs (contacts.slab).
     ``contact_load`` False: no contact loads summed (state.load's entries stay as they were: the half
     layouts zero them before, the full list writes 0).  ``options``: CUDA's ForceOptions (force_variant)."""
-    if (half == 2) != (order is not None) or (react is not None and half != 1):
-        raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'} and react "
-                         f"{'given' if react is not None else 'None'}; order goes with half = 2, react with half = 1")
-    kernel = force_variant(half, probes, contact_bonded, react is not None, contact_load, model.device, options)
-    fr, tr, rr, lr = react if react is not None else (state.f, state.torque, state.rolling, state.load)
+    if (half == 2) != (order is not None):
+        raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'}; order "
+                         "goes with half = 2")
+    kernel = force_variant(half, probes, contact_bonded, contact_load, model.device, options)
     launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
            f_ext=state.f_ext,
            particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
@@ -467,41 +447,8 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
            wall_shear=contacts.wall_shear,
            wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds,
            probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
-           fr_out=fr, tr_out=tr, rr_out=rr, lr_out=lr, order=contacts.slab if order is None else order, slab=contacts.slab,
+           order=contacts.slab if order is None else order, slab=contacts.slab,
            n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
-
-
-@wp.kernel
-def add_reactions_kernel(f: wp.array(dtype=wp.vec3), tq: wp.array(dtype=wp.vec3), roll: wp.array(dtype=float),
-                         load: wp.array(dtype=float), fr: wp.array2d(dtype=wp.vec3), tr: wp.array2d(dtype=wp.vec3),
-                         rr: wp.array2d(dtype=float), lr: wp.array2d(dtype=float), slices: int, n_items: int,
-                         offset: int, chunk: int, halt: wp.array(dtype=int)):
-    """Each particle's cross-slice reactions (rows 0..slices-1 of the buffers, in that order) added to its sums."""
-    tid = wp.tid()
-    if halt[0] != 0:
-        return
-    for i in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
-        a = f[i]
-        b = tq[i]
-        c = roll[i]
-        e = load[i]
-        for k in range(slices):
-            a += fr[k, i]
-            b += tr[k, i]
-            c += rr[k, i]
-            e += lr[k, i]
-        f[i] = a
-        tq[i] = b
-        roll[i] = c
-        load[i] = e
-
-
-def launch_add_reactions(state, model, react, *, slices, chunk, halt, dim, start, end):
-    """add_reactions_kernel on the particles [start, end): the (slices, N) reaction buffers ``react`` =
-    (f, torque, rolling, load) into state.f/torque/rolling/load."""
-    fr, tr, rr, lr = react
-    launch(add_reactions_kernel, dim, model.device, f=state.f, tq=state.torque, roll=state.rolling, load=state.load,
-           fr=fr, tr=tr, rr=rr, lr=lr, slices=slices, n_items=end, offset=start, chunk=chunk, halt=halt)
 
 
 @wp.kernel
