@@ -10,6 +10,7 @@ leaves a half file behind.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,85 @@ from .record import RunRecord
 from .solver import Solver
 
 FORMAT = "dem_warp-checkpoint-1"
+
+
+@dataclass(frozen=True)
+class StateField:
+    """One array of a state file (a prepared state, its settled stage, a run checkpoint)."""
+
+    units: str | None
+    shape: str
+    """Shape and dtype, N particles, K neighbour slots, W walls, B bonds (stored flat where it says so)."""
+    doc: str
+    group: str = "state"
+    """"bed" (every file), "state" (a full state: a prepared state, a checkpoint; the settled stage and an
+    unfinished layered fill hold the bed alone), "contacts" (with a neighbour list), "bonds" (with bonds),
+    "extra" (per file kind)."""
+    required: bool = True
+    """In every file of its group (False: written since a later date; a file without it still loads)."""
+
+
+STATE_FIELDS = {
+    # the state
+    "x": StateField("m", "[N, 3] float32 (float64 in a settled stage)", "particle centre", "bed"),
+    "v": StateField("m/s", "[N, 3] float32 (float64 in a settled stage)", "particle velocity", "bed"),
+    "omega": StateField("rad/s", "[N, 3] float32", "particle angular velocity"),
+    "x_comp": StateField("m", "[N, 3] float32", "Kahan compensation of x (kernels.kahan_add)"),
+    "v_comp": StateField("m/s", "[N, 3] float32", "Kahan compensation of v"),
+    "f_ext": StateField("N", "[N, 3] float32", "external force on each particle (besides gravity)"),
+    "time": StateField("s", "[1] float64", "simulated time"),
+    "step_count": StateField("1", "[1] int64", "steps taken"),
+    "wall_offset": StateField("m", "[W, 3] float32", "each wall's offset from its mesh (a free wall's pose)",
+                              required=False),
+    "wall_velocity": StateField("m/s", "[W, 3] float32", "each wall's velocity", required=False),
+    # the neighbour list (contacts.Contacts)
+    "nbr_capacity": StateField("1", "[1] int64", "neighbour slots per particle, K", "contacts"),
+    "nbr_count": StateField("1", "[N] int32", "neighbours in each particle's row", "contacts"),
+    "nbr_index": StateField("1", "[N K] int32 (particle-major, flat)", "neighbour ids", "contacts"),
+    "nbr_shear": StateField("m", "[N K, 3] float32 (particle-major, flat)", "tangential spring of each pair",
+                            "contacts"),
+    "nbr_half": StateField("1", "[1] int64", "list layout: 0 both directions, 1 each pair once (j > i), 2 the "
+                           "slab layout (checkpoint.convert_layout)", "contacts", required=False),
+    "x_ref": StateField("m", "[N, 3] float32", "positions at the last build (the skin check)", "contacts"),
+    "skin": StateField("m", "[1] float64", "Verlet skin", "contacts"),
+    "rebuild_count": StateField("1", "[1] int64", "builds so far", "contacts"),
+    "wall_shear": StateField("m", "[N W, 3] float32 (flat)", "tangential spring of each particle-wall contact",
+                             "contacts"),
+    "wall_mask": StateField("1", "[N] int32", "walls near each particle at the last build (-1: every wall)",
+                            "contacts", required=False),
+    "wall_offset_ref": StateField("m", "[W, 3] float32", "wall offsets at the last build", "contacts",
+                                  required=False),
+    # the bonds (bonds.Bonds)
+    "bond_pairs": StateField("1", "[B, 2] int", "the two particles of each bond", "bonds"),
+    "bond_fn": StateField("N", "[B] float32", "bond normal force, compression positive", "bonds"),
+    "bond_ft": StateField("N", "[B, 3] float32", "bond shear force on the first particle", "bonds"),
+    "bond_mn": StateField("N m", "[B] float32", "bond twisting moment on the first particle", "bonds"),
+    "bond_mt": StateField("N m", "[B, 3] float32", "bond bending moment on the first particle", "bonds"),
+    "bond_active": StateField("1", "[B] int32", "1 while the bond is intact", "bonds"),
+    "bond_broken_count": StateField("1", "[1] int32", "bonds broken so far", "bonds"),
+    # per file kind
+    "radius": StateField("m", "[N] float64", "particle radius (every prepared state, its settled stage and a "
+                         "run checkpoint; a state saved by checkpoint.save alone has none)", "bed", required=False),
+    "material": StateField("1", "[N] int32", "particle material id (a prepared state, a run checkpoint)", "extra",
+                           required=False),
+}
+"""Every array a state file may hold besides the run record (``rec_<name>``: record.RunRecord): one definition,
+``load`` checks a file against it and docs/output.md lists it (tests/test_checkpoint.py)."""
+
+
+def check_fields(arrays: dict, path) -> None:
+    """OutputError naming ``path`` and the array when a state file holds an array the schema does not know, or
+    lacks one its groups need (the bed's always, the state's when it has a step count, the contacts' when it has a
+    neighbour list, the bonds' when it has bonds)."""
+    names = [k for k in arrays if not k.startswith(RECORD_PREFIX)]
+    unknown = sorted(k for k in names if k not in STATE_FIELDS)
+    groups = {"bed", "extra"} | ({"state"} if "step_count" in arrays else set()) | (
+        {"contacts"} if "nbr_count" in arrays else set()) | ({"bonds"} if "bond_pairs" in arrays else set())
+    missing = sorted(k for k, f in STATE_FIELDS.items() if f.group in groups and f.required and k not in arrays)
+    if unknown or missing:
+        what = f"an array {unknown[0]!r} this version does not know" if unknown else f"no {missing[0]!r}"
+        raise OutputError(f"{path} is a dem_warp state with {what} (written by another version); delete it, then "
+                          "`dem-warp prepare SCENE` (a prepared state) or rerun without --resume (a checkpoint)")
 
 
 def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None = None) -> dict:
@@ -85,11 +165,15 @@ def load(path) -> tuple[dict, dict]:
         with xr.open_dataset(path, engine="netcdf4", mask_and_scale=False) as ds:
             fmt = ds.attrs.get("format")
             if fmt == FORMAT:
-                return {k: ds[k].values for k in ds.data_vars}, dict(ds.attrs)
+                arrays = {k: ds[k].values for k in ds.data_vars}
+                attrs = dict(ds.attrs)
     except (OSError, ValueError, RuntimeError) as e:
         raise OutputError(f"{path} is not a readable dem_warp state (corrupt or truncated: {type(e).__name__}); "
                           "delete it, then `dem-warp prepare SCENE` (a prepared state) or rerun without --resume "
                           "(a checkpoint)") from None
+    if fmt == FORMAT:
+        check_fields(arrays, path)  # (outside the try: its OutputError is its own message)
+        return arrays, attrs
     raise OutputError(f"{path} is not a dem_warp state (format = {fmt!r}); delete it or point output.prepared_dir elsewhere")
 
 

@@ -71,6 +71,47 @@ def test_a_run_record_is_one_typed_contract_whose_checkpoint_names_stay(tmp_path
         RunRecord.from_arrays({k: v for k, v in a.items() if k != "pressure"}, "x.ckpt.nc")
 
 
+def test_state_files_hold_exactly_the_schema_and_docs_list_it(tmp_path):
+    """A state file written with contacts and bonds holds every array of STATE_FIELDS' bed, state, contacts and
+    bonds groups (and nothing outside the schema); a settled stage (the bed alone) loads; docs/output.md's table lists exactly STATE_FIELDS with their units;
+    load refuses, naming the file and the array, a file with an unknown array or without a required one, and
+    loads one without an optional one (wall_offset: written since free walls exist)."""
+    import re
+
+    import xarray as xr
+
+    from dem_warp.errors import OutputError
+    from scenes import ROOT
+    model, solver, state, c, bonds = _bed()
+    path = tmp_path / "s.nc"
+    checkpoint.save(path, state, c, bonds, extra={"radius": model.radius_np})
+    arrays, _ = checkpoint.load(path)
+    fields = checkpoint.STATE_FIELDS
+    want = {k for k, f in fields.items() if f.group in ("bed", "state", "contacts", "bonds")} - {"material"}
+    assert set(arrays) == want, set(arrays) ^ want
+    text = (ROOT / "docs" / "output.md").read_text()
+    table = text[text.index("| array | group | shape | units | meaning |"):].split("\n\n")[0].splitlines()[2:]
+    doc = {re.findall(r"`([a-z_]+)`", r)[0]: r.split("|")[4].strip() for r in table}
+    assert set(doc) == set(fields), set(doc) ^ set(fields)
+    assert all(doc[k] == (f.units or "") for k, f in fields.items()), doc
+    with xr.open_dataset(path) as ds:
+        full = ds.load()
+    full.assign(surprise=(("surprise_d0",), np.zeros(2))).to_netcdf(tmp_path / "unknown.nc")
+    with pytest.raises(OutputError, match=r"unknown\.nc is a dem_warp state with an array 'surprise'"):
+        checkpoint.load(tmp_path / "unknown.nc")
+    full.drop_vars("bond_fn").to_netcdf(tmp_path / "missing.nc")
+    with pytest.raises(OutputError, match=r"missing\.nc is a dem_warp state with no 'bond_fn'"):
+        checkpoint.load(tmp_path / "missing.nc")
+    full.drop_vars(["wall_offset", "wall_velocity"]).to_netcdf(tmp_path / "older.nc")
+    assert "wall_offset" not in checkpoint.load(tmp_path / "older.nc")[0]
+    full.drop_vars("f_ext").to_netcdf(tmp_path / "no_f_ext.nc")  # a full state (it has a step count) needs it
+    with pytest.raises(OutputError, match="no 'f_ext'"):
+        checkpoint.load(tmp_path / "no_f_ext.nc")
+    bed = full[["x", "v", "radius"]]  # a settled stage: the bed alone
+    bed.to_netcdf(tmp_path / "bed.nc")
+    assert set(checkpoint.load(tmp_path / "bed.nc")[0]) == {"x", "v", "radius"}
+
+
 def test_subset_renumbers_neighbours_and_bonds():
     """Removing particles keeps every pair between kept particles -- its neighbour slot with the same
     tangential history, its bond with the same state -- under the new numbering, and drops the rest."""
