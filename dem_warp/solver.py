@@ -24,6 +24,7 @@ from .errors import ConfigError, check_range
 from .bonds import Bonds, bond_time_step_bound, unstable_dt_warning
 from .laws.bond import make_bond_params
 from .model import Model, State
+from .serial_step import SerialStep
 from .threaded import SlabStep
 
 AUTO_THREADS_MIN_PARTICLES = 10_000
@@ -109,6 +110,9 @@ class Solver:
         dem_warp.threaded (bit-identical for any N)."""
         self.slab_step = None
         """The threaded CPU step (threaded.SlabStep) when ``threads`` is given, else None."""
+        self.step_strategy = SerialStep()
+        """What launches a step: serial_step.SerialStep (one launch a stage; CUDA, and the CPU without threads)
+        or the slab step (threads)."""
         self.layout = None
         """"slab" with threads (the one threaded layout), else None."""
         if threads == "auto":
@@ -119,11 +123,8 @@ class Solver:
             raise ConfigError("layout", layout, '"slab" (the one threaded layout; "full" and "half" were removed on '
                               '2026-12-23: the slab layout was the fastest, BENCHMARKS.md)')
         if threads is not None:
-            self.slab_step = SlabStep(model, threads)
+            self.slab_step = self.step_strategy = SlabStep(model, threads)
             self.threads, self.layout, self.half, self.graph = self.slab_step.threads, "slab", 2, False
-
-    def _dim(self, n: int) -> int:
-        return (n + self.chunk - 1) // self.chunk
 
     def bond_time_step_bound(self, bonds: "Bonds") -> float:
         """Largest stable dt for these bonds [s] (Gershgorin bounds, symplectic Euler).
@@ -252,28 +253,8 @@ class Solver:
         return cap.graph
 
     def _launch_step(self, state: State, contacts: Contacts, b: Bonds, halt):
-        if self.slab_step is not None:
-            return self.slab_step.launch(self, state, contacts, b, halt, self._steps_dev)
-        m = self.model
-        n = m.particle_count
-        if m.wall_data.count:
-            K.launch_wall_kinematics(state, m, contacts, half_wall_skin=0.5 * contacts.wall_skin, clear_forces=1)
-        if self.half:
-            state.f.zero_()
-            state.torque.zero_()
-            state.rolling.zero_()
-            state.load.zero_()
-        if b.count:
-            K.launch_bonds(state, m, b, self.probes, dt=self.dt, direct=self.half, chunk=self.chunk, halt=halt,
-                           dim=self._dim(b.count), contact_load=self.contact_load)
-        K.launch_forces(state, m, contacts, b, self.probes, dt=self.dt, use_bonds=int(b.count > 0 and not self.half),
-                        contact_bonded=int(self.contact_while_bonded or b.count == 0), half=self.half, chunk=self.chunk,
-                        halt=halt, dim=self._dim(n), contact_load=self.contact_load, options=self.force_options)
-        K.launch_integrate(state, m, contacts, damping=self.damping, dt=self.dt, chunk=self.chunk, halt=halt,
-                           dim=self._dim(n))
-        if m.free_walls:
-            K.launch_wall_free(state, m, dt=self.dt, halt=halt)
-        K.launch_advance_time(state, m, dt=self.dt, halt=halt, steps=self._steps_dev)
+        """One step's launches by the Solver's strategy (serial_step.SerialStep or threaded.SlabStep)."""
+        return self.step_strategy.launch(self, state, contacts, b, halt, self._steps_dev)
 
 
 _LOADED = set()
