@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Split the warp staging's second half (.device/b, ~49 MB) in two so that each device call's carry stays
-# under the 64 MiB a call may take *with the tracked tree* (~17 MB): .device/b1 (30 MB) and .device/c (the
-# rest and the netCDF4/cftime wheels).  Run after ../shared/hooks/stage-warp.sh; then three calls back to
+# under the 64 MiB a call may take *with the tracked tree* (23 MB on 2026-12-23; the script prints it):
+# .device/b1 (30 MB) and .device/c (the rest and the netCDF4/cftime wheels).  Run after ../shared/hooks/stage-warp.sh; then three calls back to
 # back (docs/gpu.md, 'On this project's lent machine'):
 #   1  carry [".device/a"]   mkdir -p /tmp/wp && cp .device/a/warp.part00 /tmp/wp/
 #   2  carry [".device/b1"]  cp .device/b1/p01_00 /tmp/wp/

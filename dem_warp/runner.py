@@ -214,7 +214,8 @@ class Run:
 
     def _start(self, resume):
         """The state and record to step from: the checkpoint's with ``resume`` (when there is one), else the
-        0-moment state's with an empty record; the relaxation's step counts."""
+        0-moment state's with an empty record; the relaxation's step counts and the snapshot times."""
+        self.snaps = self._snapshot_times()  # [s] vibration times of the snapshots (output.snapshot_*)
         if resume and self.ckpt.exists():
             ck = checkpoint.RunCheckpoint.load(self.ckpt)
             if ck.scene_json != self.cfg.to_json():
@@ -229,7 +230,7 @@ class Run:
             if resume:
                 self.log(f"run: no checkpoint {self.ckpt}; starting from the beginning")
             self._setup(self._initial_arrays())
-            self.rec = RunRecord.empty(self.n_samples, len(self.sampler.kinds), len(self._snapshot_times()),
+            self.rec = RunRecord.empty(self.n_samples, len(self.sampler.kinds), len(self.snaps),
                                        self.model.particle_count)
             self.ckpt_sample = -1  # no checkpoint of this run yet
         dt = self.cfg.dt
@@ -305,7 +306,7 @@ class Run:
 
     def _next_event(self, k):
         """Smallest step index > k that ends a sample or is due for a snapshot."""
-        dt, snaps, rec = self.cfg.dt, self._snapshot_times(), self.rec
+        dt, snaps, rec = self.cfg.dt, self.snaps, self.rec
         kk = k
         while True:
             kk += 1
@@ -318,8 +319,7 @@ class Run:
     def _vibrate_block(self):
         """The steps up to the next sample or snapshot as one block (one captured graph, Solver.advance), then
         the snapshots and the sample that are due."""
-        dt, state, solver, rec = self.cfg.dt, self.state, self.solver, self.rec
-        snaps = self._snapshot_times()
+        dt, state, solver, rec, snaps = self.cfg.dt, self.state, self.solver, self.rec, self.snaps
         k = state.step_count
         if self.t_vib0 is None:
             self.t_vib0 = (time.perf_counter(), k, self.t_io)

@@ -14,11 +14,6 @@ from __future__ import annotations
 from . import kernels as K
 
 
-def _dim(n: int, chunk: int) -> int:
-    """Launch dimension for ``n`` work items of ``chunk`` items a thread."""
-    return (n + chunk - 1) // chunk
-
-
 class SerialStep:
     """The step as one launch per stage."""
 
@@ -36,12 +31,13 @@ class SerialStep:
             state.load.zero_()
         if b.count:
             K.launch_bonds(state, m, b, solver.probes, dt=solver.dt, direct=half, chunk=chunk, halt=halt,
-                           dim=_dim(b.count, chunk), contact_load=solver.contact_load)
+                           dim=K.launch_dim(b.count, chunk), contact_load=solver.contact_load)
         K.launch_forces(state, m, contacts, b, solver.probes, dt=solver.dt, use_bonds=int(b.count > 0 and not half),
                         contact_bonded=int(solver.contact_while_bonded or b.count == 0), half=half, chunk=chunk,
-                        halt=halt, dim=_dim(n, chunk), contact_load=solver.contact_load, options=solver.force_options)
+                        halt=halt, dim=K.launch_dim(n, chunk), contact_load=solver.contact_load,
+                        options=solver.force_options)
         K.launch_integrate(state, m, contacts, damping=solver.damping, dt=solver.dt, chunk=chunk, halt=halt,
-                           dim=_dim(n, chunk))
+                           dim=K.launch_dim(n, chunk))
         if m.free_walls:
             K.launch_wall_free(state, m, dt=solver.dt, halt=halt)
         K.launch_advance_time(state, m, dt=solver.dt, halt=halt, steps=steps)

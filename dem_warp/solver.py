@@ -108,8 +108,6 @@ class Solver:
         self.threads = None
         """CPU threads of a step (None: the serial step); ``threads=N`` steps in the slab layout of
         dem_warp.threaded (bit-identical for any N)."""
-        self.slab_step = None
-        """The threaded CPU step (threaded.SlabStep) when ``threads`` is given, else None."""
         self.step_strategy = SerialStep()
         """What launches a step: serial_step.SerialStep (one launch a stage; CUDA, and the CPU without threads)
         or the slab step (threads)."""
@@ -123,8 +121,13 @@ class Solver:
             raise ConfigError("layout", layout, '"slab" (the one threaded layout; "full" and "half" were removed on '
                               '2026-12-23: the slab layout was the fastest, BENCHMARKS.md)')
         if threads is not None:
-            self.slab_step = self.step_strategy = SlabStep(model, threads)
+            self.step_strategy = SlabStep(model, threads)
             self.threads, self.layout, self.half, self.graph = self.slab_step.threads, "slab", 2, False
+
+    @property
+    def slab_step(self) -> SlabStep | None:
+        """The threaded CPU step (threaded.SlabStep) when ``threads`` was given, else None."""
+        return self.step_strategy if isinstance(self.step_strategy, SlabStep) else None
 
     def bond_time_step_bound(self, bonds: "Bonds") -> float:
         """Largest stable dt for these bonds [s] (Gershgorin bounds, symplectic Euler).

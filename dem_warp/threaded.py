@@ -26,11 +26,6 @@ from .crew import Crew
 from .errors import ConfigError, check_range
 
 
-def _dim(n: int, chunk: int) -> int:
-    """Launch dimension for ``n`` work items of ``chunk`` items a thread."""
-    return (n + chunk - 1) // chunk
-
-
 def accumulators(device, walls_shape, probes_shape) -> dict:
     """One set of the walls' and probes' sums per slab row (added in row order after the step): walls' force,
     torque, impulse [N, N m, N s] and face impulse [N s] of shape ``walls_shape``, probes' moment impulse [N m s]
@@ -62,6 +57,7 @@ class SlabStep:
         self.crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
         self._even_done = [threading.Event() for _ in range(self.threads)]  # thread t's even segment has run
         self._key, self._rows, self._plan = None, 0, None
+        self._probes_of = None  # the Solver's probes the slab rows' sums were made for
         self.reuse_launches = True
         """Replay the recorded launches until their key changes (plan); False records them afresh every step
         (what an eager launch packs: tests compare the two bit for bit)."""
@@ -77,8 +73,6 @@ class SlabStep:
         self.walls = K.walls_with_sums(m.wall_data, self.acc)
         self.probes = probes_with_sums(probes, self.acc["moment_impulse"])
         self._rows, self._probes_of = rows, probes
-
-    _probes_of = None
 
     def schedule(self, contacts, b, probes):
         """The coloured schedule of the last build (dem_warp.slabs), made again after each build."""
@@ -122,18 +116,18 @@ class SlabStep:
             lo, hi = sch.zero[t]
             with K.recording() as zero:
                 if hi > lo:  # the force sums this thread's even work adds to first (slabs.Schedule.zero)
-                    K.launch_zero_sums(state, m, order=sorder, chunk=chunk, dim=_dim(hi - lo, chunk), start=lo,
-                                       end=hi)
+                    K.launch_zero_sums(state, m, order=sorder, chunk=chunk, dim=K.launch_dim(hi - lo, chunk),
+                                       start=lo, end=hi)
             for (plo, phi), (blo, bhi) in sch.segments[t]:
                 with K.recording() as cmds:
                     if bhi > blo:
                         K.launch_bonds(state, m, b, self.probes, dt=dt, direct=1, chunk=chunk, halt=halt,
-                                       dim=_dim(bhi - blo, chunk), start=blo, end=bhi, broken_slot=t, order=border,
-                                       slab=contacts.slab, contact_load=load)
+                                       dim=K.launch_dim(bhi - blo, chunk), start=blo, end=bhi, broken_slot=t,
+                                       order=border, slab=contacts.slab, contact_load=load)
                     if phi > plo:
                         K.launch_forces(state, m, contacts, b, self.probes, dt=dt, use_bonds=0,
                                         contact_bonded=contact_bonded, half=2, chunk=chunk, halt=halt,
-                                        dim=_dim(phi - plo, chunk), start=plo, end=phi, walls=self.walls,
+                                        dim=K.launch_dim(phi - plo, chunk), start=plo, end=phi, walls=self.walls,
                                         order=porder, contact_load=load, options=solver.force_options)
                 per.append(cmds)
             per[0] = zero + per[0]  # zeroing, then the even segment
@@ -143,7 +137,7 @@ class SlabStep:
         with K.recording() as cmds:
             if bhi > blo:  # bonds stretched across more than one slab: alone, after every thread's run
                 K.launch_bonds(state, m, b, self.probes, dt=dt, direct=1, chunk=chunk, halt=halt, contact_load=load,
-                               dim=_dim(bhi - blo, chunk), start=blo, end=bhi, broken_slot=0, order=border,
+                               dim=K.launch_dim(bhi - blo, chunk), start=blo, end=bhi, broken_slot=0, order=border,
                                slab=contacts.slab)
         plan["far"] = cmds
         n, T = m.particle_count, self.threads
@@ -153,14 +147,15 @@ class SlabStep:
             for k in range(T):
                 with K.recording() as cmds:
                     K.launch_integrate(state, m, contacts, damping=damping, dt=dt, chunk=chunk, halt=halt,
-                                       dim=_dim(cut[k + 1] - cut[k], chunk), start=int(cut[k]), end=int(cut[k + 1]))
+                                       dim=K.launch_dim(cut[k + 1] - cut[k], chunk), start=int(cut[k]),
+                                       end=int(cut[k + 1]))
                 plan["integrate"].append(cmds)
         else:  # each thread integrates the slabs its odd work completed, at the end of its run (slabs)
             for k, (lo, hi) in enumerate(sch.integrate):
                 with K.recording() as cmds:
                     if hi > lo:
                         K.launch_integrate(state, m, contacts, damping=damping, dt=dt, chunk=chunk, halt=halt,
-                                           dim=_dim(hi - lo, chunk), start=lo, end=hi, order=sorder)
+                                           dim=K.launch_dim(hi - lo, chunk), start=lo, end=hi, order=sorder)
                 plan["tasks"][k].append(cmds)
         with K.recording() as cmds:
             if m.free_walls:

@@ -13,6 +13,11 @@ MOTION_VELOCITY = wp.constant(2)
 MOTION_FREE = wp.constant(3)
 
 
+def launch_dim(n: int, chunk: int) -> int:
+    """Launch dimension for ``n`` work items of ``chunk`` items a thread (the last thread takes the rest)."""
+    return (n + chunk - 1) // chunk
+
+
 def launch(kernel, dim: int, device, **named):
     """wp.launch with the kernel's arguments by name: every parameter must be given, none other; two
     arguments of one type cannot be swapped unnoticed (as they can in a positional list)."""
