@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import platform
+import re
 import time
 
 import numpy as np
@@ -28,9 +29,12 @@ from dem_warp import geometry
 R = 0.004
 CONTACT_LOAD = False
 """Solver.contact_load of the beds build() makes (--contact-load: True)."""
+NUMBERING = None
+"""ModelBuilder.finalize's order for the beds build() makes (--numbering; None: finalize's default)."""
 
 
-def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice"):
+def lattice(n):
+    """The lattice bed: (x [n, 3] m, box top corner [3] m): simple cubic, spacing 2 R (1 - 0.001), z fastest."""
     side = int(round(n ** (1 / 3)))
     nx, ny = side, side
     nz = int(np.ceil(n / (nx * ny)))
@@ -38,18 +42,61 @@ def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="la
     g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
     # z-fastest ordering in memory is spatially coherent
     x = (g * s + R).astype(np.float64)[:n]
+    return x, x.max(0) + R
+
+
+def read_liggghts_data(path):
+    """A LIGGGHTS data file's bed (make_bed.py's, or pour.in's write_data): (x [n, 3] m in the file's order,
+    box top corner [3] m: the file's x and y extent, the bed's top).  Every atom must have the bench's radius R
+    (a ConfigError-like SystemExit naming the file otherwise)."""
+    lines = open(path).read().splitlines()
+    box = {}
+    for ln in lines[:20]:
+        m = re.match(r"\s*(\S+)\s+(\S+)\s+([xyz])lo\s+[xyz]hi", ln)
+        if m:
+            box[m.group(3)] = (float(m.group(1)), float(m.group(2)))
+    start = next(k for k, ln in enumerate(lines) if ln.strip().startswith("Atoms"))
+    rows = []
+    for ln in lines[start + 1:]:
+        t = ln.split()
+        if not t:
+            if rows:
+                break
+            continue
+        rows.append(t)
+    a = np.array([[float(v) for v in t[:7]] for t in rows])  # id type diameter density x y z (granular)
+    if not np.allclose(a[:, 2], 2 * R, rtol=1e-6):
+        raise SystemExit(f"bench_bed: {path}: diameters {a[:, 2].min():.6g}-{a[:, 2].max():.6g} m; the bench's "
+                         f"laws are set for one radius R = {R} m")
+    x = a[:, 4:7]
+    return x, np.array([box["x"][1], box["y"][1], x[:, 2].max() + R])
+
+
+def bed_order(x, order):
+    """The bed's numbering: "lattice" / "file" (as given), "random" (a fixed random permutation, seed 0: a bed
+    built through the API in an arbitrary order) or "morton" / "cells" (broadphase.spatial_order)."""
+    if order in ("lattice", "file"):
+        return x
     if order == "random":  # the same bed, particles numbered at random: every gather out of spatial order
-        x = x[np.random.default_rng(0).permutation(len(x))]
+        return x[np.random.default_rng(0).permutation(len(x))]
+    from dem_warp.broadphase import spatial_order
+    return x[spatial_order(x, 2.0 * R, order)]
+
+
+def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice", bed=None):
+    """The bench's model, state, solver, contacts and bonds (None unbonded): the lattice of ``n`` particles,
+    or ``bed`` (x [m, 3] m, box top corner [3] m; ``n`` ignored), numbered as ``order`` says (bed_order)."""
+    x, hi = lattice(n) if bed is None else bed
+    x = bed_order(x, order)
     b = dw.ModelBuilder()
     b.add_material(dw.Material("soil", 2600.0, 9.6e6, 0.27))
     b.add_material(dw.Material("plastic", 1000.0, 1e8, 0.4))
     b.set_interaction("soil", "soil", dw.Interaction(0.25, 0.42, 0.14))
     b.set_interaction("soil", "plastic", dw.Interaction(0.34, 0.23, 0.07))
     b.add_particles(x, R, "soil")
-    hi = x.max(0) + R
     for name, (v, t) in geometry.open_box_plates([0, 0, 0], [hi[0], hi[1], hi[2] * 1.5]).items():
         b.add_wall(dw.Wall(name, v, t, "plastic"))
-    model = b.finalize(device)
+    model = b.finalize(device) if NUMBERING is None else b.finalize(device, order=NUMBERING)
     state = model.state()
     solver = dw.Solver(model, dt=3.0e-5, graph=graph, threads=threads)
     solver.contact_load = CONTACT_LOAD
@@ -80,12 +127,13 @@ def time_blocks(solver, state, contacts, bonds, steps, warmup, repeat, device) -
     return float(np.median(times)), (contacts.rebuild_count - r0) / repeat
 
 
-def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice"):
+def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=None, threads=None, order="lattice",
+            bed=None):
     """Median over ``repeat`` timed blocks of ``steps`` steps (after ``warmup``).
 
     Each block is one ``Solver.advance`` call: with graphs, one captured graph
     of ``steps`` steps (captured in the warm-up), replayed."""
-    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order)
+    model, state, solver, contacts, bl = build(n, device, bonds, graph, slot_major, threads, order, bed)
     el, rebuilds = time_blocks(solver, state, contacts, bl, steps, warmup, repeat, device)
     nb = bl.count / model.particle_count if bl else 0.0
     return dict(n=model.particle_count, bonds_per_particle=2 * nb, steps=steps, seconds=el,
@@ -93,16 +141,16 @@ def measure(n, device, bonds, steps, warmup, repeat=3, graph=None, slot_major=No
                 graph=solver.graph, slot_major=contacts.slot_major)
 
 
-def paired(n, device, bonds, steps, warmup, repeat, configs, order="lattice"):
+def paired(n, device, bonds, steps, warmup, repeat, configs, bed=None):
     """The configurations' blocks alternated round by round (each round times one block of each, in order),
     so that a machine whose speed drifts -- this project's 2-core VM runs one thread at times twice as fast as
     at others (BENCHMARKS.md) -- slows every configuration of a round alike.  ``configs``: (label, graph,
-    threads) tuples, the first the reference.  Returns one dict per configuration: the median
+    threads, order) tuples (order: bed_order's), the first the reference; ``bed``: build's.  Returns one dict per configuration: the median
     particle-steps/s and the median, 25th and 75th percentile over the rounds of its speed over the
     reference's in the same round."""
     runs = []
-    for label, graph, threads in configs:
-        model, state, solver, contacts, bl = build(n, device, bonds, graph, None, threads, order)
+    for label, graph, threads, order in configs:
+        model, state, solver, contacts, bl = build(n, device, bonds, graph, None, threads, order, bed)
         solver.advance(state, contacts, bl, warmup)
         solver.advance(state, contacts, bl, steps)  # captures the block's graph where graphs are on
         runs.append((label, model, state, solver, contacts, bl))
@@ -140,44 +188,53 @@ def main(argv=None):
                     help="CPU threads of a step (Solver(threads=N): the slab layout; 0: the default serial step)")
     ap.add_argument("--contact-load", action="store_true", help="sum the particles' contact loads every step "
                                                                   "(Solver.contact_load; a run does so only for its snapshots)")
-    ap.add_argument("--order", choices=["lattice", "random", "both"], default="lattice",
-                    help="particle numbering: lattice (z fastest, spatially coherent) or random (the same bed, "
-                         "numbered at random: what a bed that has moved looks like to the gathers)")
+    ap.add_argument("--order", nargs="+", choices=["lattice", "file", "random", "morton", "cells", "both"],
+                    default=["lattice"],
+                    help="particle numbering: lattice / file (as built or read: z fastest for the lattice), random "
+                         "(the same bed numbered at random: a bed built through the API in an arbitrary order), "
+                         "morton / cells (broadphase.spatial_order); both: lattice and random")
+    ap.add_argument("--numbering", choices=["given", "cells", "morton"],
+                    help="ModelBuilder.finalize's order (default: finalize's own); given: the solver's rows are "
+                         "the bed's numbering (--order), so the numberings themselves are compared")
+    ap.add_argument("--bed", help="a LIGGGHTS data file (benchmarks/liggghts/make_bed.py, pour.in's settled.data) "
+                                  "instead of the lattice; --n is then ignored")
     ap.add_argument("--paired", action="store_true",
                     help="alternate the default serial step and each --threads count (slab layout) block by block, "
                          "--repeat rounds, and print each one's speed over the serial step in the same round")
     a = ap.parse_args(argv)
-    global CONTACT_LOAD
+    global CONTACT_LOAD, NUMBERING
     CONTACT_LOAD = bool(a.contact_load)
+    NUMBERING = a.numbering
+    orders = [o for k in a.order for o in (["lattice", "random"] if k == "both" else [k])]
+    bed = read_liggghts_data(a.bed) if a.bed else None
+    sizes = [len(bed[0])] if bed else a.n
     wp.init()
     dev = wp.get_device(a.device)
     name = dev.name if dev.is_cuda else platform.processor() or platform.machine()
     print(f"# dem_warp bench_bed  {datetime.date.today()}  device={a.device} ({name})  warp={wp.config.version}"
           + f"  contact loads {'every step' if CONTACT_LOAD else 'off (a run between snapshots)'}"
-          + ("  (* random particle order)" if a.order != "lattice" else ""))
+          + f"  bed {a.bed or 'lattice'}  finalize order {a.numbering or 'default'}" + ("  (* random particle order)" if "random" in orders else ""))
     if a.paired:
-        configs = [("serial (default)", None, None)] + [(f"threads={t} (slab)", None, t)
-                                                                for t in a.threads if t]
-        print(f"{'mode':<10} {'configuration':<18} {'particles':>10} {'bonds/p':>8} {'steps':>6} "
-              f"{'particle-steps/s':>17} {'x serial, median (IQR) of ' + str(a.repeat) + ' rounds':>36}")
-        for n in a.n:
+        configs = [(f"{o}: {'serial' if not t else f'threads={t} (slab)'}", None, t or None, o)
+                   for o in orders for t in [0] + [t for t in a.threads if t]]
+        print(f"{'mode':<10} {'configuration':<26} {'particles':>10} {'bonds/p':>8} {'steps':>6} "
+              f"{'particle-steps/s':>17} {'x ' + configs[0][0] + ', median (IQR) of ' + str(a.repeat) + ' rounds':>44}")
+        for n in sizes:
             for mode in a.modes:
-                for r in paired(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, configs, a.order):
-                    print(f"{mode:<10} {r['label']:<18} {r['n']:>10} {r['bonds_per_particle']:>8.2f} {a.steps:>6} "
+                for r in paired(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, configs, bed):
+                    print(f"{mode:<10} {r['label']:<26} {r['n']:>10} {r['bonds_per_particle']:>8.2f} {a.steps:>6} "
                           f"{r['psps']:>17.3e} {r['ratio']:>14.2f} ({r['q25']:.2f}-{r['q75']:.2f})", flush=True)
         return
     graphs = {"auto": [None], "on": [True], "off": [False], "both": [False, True]}[a.graph]
     layouts = {"auto": [None], "slot": [True], "particle": [False], "both": [False, True]}[a.layout]
     print(f"{'mode':<10} {'threads':>7} {'graph':>5} {'slots':>8} {'particles':>10} {'bonds/p':>8} {'steps':>6} {'s/block':>9} {'particle-steps/s':>17} {'rebuilds':>8}")
-    for n in a.n:
+    for n in sizes:
         for mode in a.modes:
-            orders = ["lattice", "random"] if a.order == "both" else [a.order]
             combos = [(g, l, t, o) for g in graphs for l in layouts for t in a.threads for o in orders]
             for graph, sm, th, od in combos:
-                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od)
+                r = measure(n, a.device, mode == "bonded", a.steps, a.warmup, a.repeat, graph, sm, th or None, od, bed)
                 print(f"{mode + ('*' if od == 'random' else ''):<10} {(f'{th}' if th else '-'):>7} {('on' if r['graph'] else 'off'):>5} {('slot' if r['slot_major'] else 'particle'):>8} {r['n']:>10} {r['bonds_per_particle']:>8.2f} "
                       f"{r['steps']:>6} {r['seconds']:>9.3f} {r['psps']:>17.3e} {r['rebuilds']:>8.1f}", flush=True)
-
 
 if __name__ == "__main__":
     main()

@@ -1,25 +1,68 @@
-"""The bench_bed.py bed (unbonded, lattice order) as a LIGGGHTS data file: bed.data and box.in (sizes).
+"""The bench_bed.py bed as LIGGGHTS data files (benchmarks/liggghts/README.md), into benchmarks/liggghts/:
 
-    python benchmarks/liggghts/make_bed.py 25000 && mpirun -np 2 lmp -in benchmarks/liggghts/bed.in
+    python benchmarks/liggghts/make_bed.py 25000            # bed.data, box.in: the lattice (bench_bed.py's)
+    python benchmarks/liggghts/make_bed.py 25000 --pour     # loose.data, box.in: a loose cloud to pour
+    mpirun -np 2 lmp -in benchmarks/liggghts/pour.in        # settled.data: the cloud poured and settled
+
+The lattice: simple cubic, spacing 2 R (1 - 0.001), z fastest.  The cloud: the same particles on a lattice
+of spacing 2.3 R jittered by up to 0.1 R (no overlaps, seed 0), over the same floor, to fall and settle
+under gravity (pour.in): the bed a user would have (issue 39).  The box (x, y) is the lattice's either way,
+so the lattice and the settled bed share box.in and the wall planes.
 """
-import sys
+import argparse
 from pathlib import Path
 
 import numpy as np
 
 R = 0.004
-n = int(sys.argv[1]) if len(sys.argv) > 1 else 25000
 here = Path(__file__).parent
-side = int(round(n ** (1 / 3)))
-nz = int(np.ceil(n / (side * side)))
-s = 2 * R * 0.999
-g = np.stack(np.meshgrid(np.arange(side), np.arange(side), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
-x = (g * s + R)[:n]
-hi = x.max(0) + R
-lz = hi[2] * 1.5
-lines = ["LIGGGHTS data file: bench_bed.py bed", "", f"{n} atoms", "2 atom types", "",
-         f"0 {hi[0]:.9g} xlo xhi", f"0 {hi[1]:.9g} ylo yhi", f"0 {lz:.9g} zlo zhi", "", "Atoms", ""]
-lines += [f"{i + 1} 1 {2 * R:.9g} 2600 {p[0]:.9g} {p[1]:.9g} {p[2]:.9g}" for i, p in enumerate(x)]
-(here / "bed.data").write_text("\n".join(lines) + "\n")
-(here / "box.in").write_text(f"variable Lx equal {hi[0]:.9g}\nvariable Ly equal {hi[1]:.9g}\nvariable Lz equal {lz:.9g}\n")
-print(n, "particles", hi, lz)
+
+
+def lattice_sides(n):
+    side = int(round(n ** (1 / 3)))
+    return side, int(np.ceil(n / (side * side)))
+
+
+def write_data(path, x, title, hi_z, v=None):
+    hi = lattice_hi(len(x))
+    lines = [f"LIGGGHTS data file: {title}", "", f"{len(x)} atoms", "2 atom types", "",
+             f"0 {hi[0]:.9g} xlo xhi", f"0 {hi[1]:.9g} ylo yhi", f"0 {hi_z:.9g} zlo zhi", "", "Atoms", ""]
+    lines += [f"{i + 1} 1 {2 * R:.9g} 2600 {p[0]:.9g} {p[1]:.9g} {p[2]:.9g}" for i, p in enumerate(x)]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def lattice_hi(n):
+    side, nz = lattice_sides(n)
+    s = 2 * R * 0.999
+    return np.array([(side - 1) * s + 2 * R, (side - 1) * s + 2 * R, (nz - 1) * s + 2 * R])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("n", type=int, nargs="?", default=25000)
+    ap.add_argument("--pour", action="store_true", help="loose.data: a jittered loose cloud for pour.in")
+    a = ap.parse_args(argv)
+    side, nz = lattice_sides(a.n)
+    hi = lattice_hi(a.n)
+    lz = hi[2] * 1.5  # the lattice's box; the settled bed is lower than the lattice (random packing < 0.52)
+    if a.pour:
+        s = 2.3 * R
+        per = int(np.floor((hi[0] - 2 * R) / s)) + 1
+        layers = int(np.ceil(a.n / per**2))
+        g = np.stack(np.meshgrid(np.arange(per), np.arange(per), np.arange(layers), indexing="ij"), -1).reshape(-1, 3)
+        rng = np.random.default_rng(0)
+        x = (g * s + 1.15 * R + rng.uniform(-0.1 * R, 0.1 * R, g.shape))[:a.n]
+        lz = max(lz, x[:, 2].max() + 2 * R)
+        write_data(here / "loose.data", x, f"a loose cloud of {a.n} to pour (make_bed.py --pour)", lz)
+        print(a.n, "particles in a loose cloud to", x[:, 2].max(), "m; box", hi[:2], lz)
+    else:
+        g = np.stack(np.meshgrid(np.arange(side), np.arange(side), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+        x = (g * 2 * R * 0.999 + R)[:a.n]
+        write_data(here / "bed.data", x, "bench_bed.py bed", lz)
+        print(a.n, "particles", hi, lz)
+    (here / "box.in").write_text(f"variable Lx equal {hi[0]:.9g}\nvariable Ly equal {hi[1]:.9g}\n"
+                                 f"variable Lz equal {lz:.9g}\n")
+
+
+if __name__ == "__main__":
+    main()
