@@ -3,6 +3,7 @@
     python benchmarks/profile_step.py --device cuda:0 --n 1000000 --bonds
     python benchmarks/profile_step.py --device cpu --n 25000 --bonds
     python benchmarks/profile_step.py --device cpu --n 25000 --bonds --threads 1   # the slab layout's kernels
+    python benchmarks/profile_step.py --bed benchmarks/liggghts/settled.data --threads 2   # the peer's settled bed
 
 Steps run eagerly (Solver.step, graphs off) so each kernel is its own
 launch.  On CUDA the times come from Warp's activity timing
@@ -21,7 +22,7 @@ import time
 
 import warp as wp
 
-from bench_bed import build
+from bench_bed import build, read_liggghts_data
 
 # bytes per particle-step if every access went to DRAM (benchmarks/NOTES.md); None: not modelled
 MODEL = {"force_kernel": (1000, 810), "bond_kernel": (570, 0), "integrate_kernel": (176, 176)}
@@ -33,11 +34,14 @@ def main():
     ap.add_argument("--n", type=int, default=25000)
     ap.add_argument("--bonds", action="store_true")
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--bed", help="a LIGGGHTS data file instead of the lattice (bench_bed --bed); --n ignored")
     ap.add_argument("--threads", type=int, default=0, help="the threaded CPU step (slab layout) on N threads; with "
                                                           "N > 1 one row per kernel and thread, [k] (0: serial)")
     a = ap.parse_args()
     wp.init()
-    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False, threads=a.threads or None)
+    bed = read_liggghts_data(a.bed) if a.bed else None
+    model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False, threads=a.threads or None,
+                                               order="file" if bed else "lattice", bed=bed)
     for _ in range(20):
         solver.step(state, contacts, bl)
     wp.synchronize_device(a.device)

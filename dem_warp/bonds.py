@@ -55,6 +55,13 @@ class Bonds:
         bl.broken_count = wp.zeros(MAX_SLICES, dtype=int, device=d)  # one counter per slice (threaded CPU steps)
         self.data = bl
         self.pairs = pairs
+        """The two particles of each bond, shape [B, 2] int64, in the solver's rows (caller_pairs: the caller's
+        ids)."""
+        self._particle_id = model.particle_id
+
+    def caller_pairs(self) -> np.ndarray:
+        """The two particles of each bond in the caller's ids (add_particles'), shape [B, 2] int64."""
+        return self._particle_id[self.pairs]
 
     @property
     def count(self) -> int:
@@ -79,8 +86,9 @@ class Bonds:
              materials=None) -> "Bonds":
         """Bond every pair closer than the sum of their contact radii.
 
-        contact_radius: per-particle contact radius [m] (scalar or [N]);
-        default 1.05 x radius (EDEM users typically set 1.0-1.1 R).  Pairs
+        contact_radius: per-particle contact radius [m] (scalar or [N] in the solver's rows, as
+        model.radius_np; Model.to_solver turns an array in the caller's ids into them); default 1.05 x radius
+        (EDEM users typically set 1.0-1.1 R).  Pairs
         are taken from the current neighbour list, so the contact radii must
         not exceed radius + skin/2.  materials: ids of bondable materials
         (default all).

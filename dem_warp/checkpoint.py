@@ -87,6 +87,9 @@ STATE_FIELDS = {
                          "run checkpoint; a state saved by checkpoint.save alone has none)", "bed", required=False),
     "material": StateField("1", "[N] int32", "particle material id (a prepared state, a run checkpoint)", "extra",
                            required=False),
+    "particle_id": StateField("1", "[N] int64", "the caller's id of each row (Model.particle_id), written where "
+                              "finalize renumbered the particles; absent, the rows are the caller's ids", "bed",
+                              required=False),
 }
 """Every array a state file may hold besides the run record (``rec_<name>``: record.RunRecord): one definition,
 ``load`` checks a file against it and docs/output.md lists it (tests/test_checkpoint.py)."""
@@ -115,6 +118,8 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
         "time": state.time.numpy(), "step_count": np.array([state.step_count], dtype=np.int64),
         "wall_offset": state.walls.offset.numpy(), "wall_velocity": state.walls.velocity.numpy(),
     }
+    if state._renumbered:  # the rows are the solver's: the caller's id of each (Model.particle_id)
+        out["particle_id"] = np.asarray(state.particle_id, np.int64)
     if contacts is not None:
         cnt, idx, sh = contacts.numpy_lists()  # particle-major [N, K] whatever the device's storage order
         out.update({
@@ -224,7 +229,14 @@ def read_attrs(path) -> dict:
         return {}
 
 
-def restore_state(model: Model, arrays: dict) -> State:
+def restore_state(model: Model, arrays: dict, path="the state") -> State:
+    """A State of ``model`` holding ``arrays`` (load's); an OutputError naming ``path`` when the file's rows are
+    numbered otherwise than the model's (its particle_id, absent: the caller's ids)."""
+    saved = np.asarray(arrays.get("particle_id", np.arange(len(np.asarray(arrays["x"])))), np.int64)
+    if saved.shape != model.particle_id.shape or np.any(saved != model.particle_id):
+        raise OutputError(f"{path} holds {len(saved)} particles numbered otherwise than this model's "
+                          f"{model.particle_count} (finalize order {model.numbering!r}); build the model as the "
+                          "one that saved it (the same particles, walls and finalize order)")
     s = State(model)
     d = model.device
     for name in ("x", "v", "omega", "x_comp", "v_comp", "f_ext"):

@@ -122,13 +122,16 @@ def lattice(cfg: SceneConfig, rng, z_range=None) -> tuple[np.ndarray, np.ndarray
 
 def build_model(cfg: SceneConfig, x, radius, device, *, moving=False, start_time=0.0, sensor=False, velocity=None,
                 extra_walls=()):
+    """The scene's model of particles ``x`` [m], shape [N, 3], radii ``radius`` [m], shape [N], on ``device``,
+    numbered as given (finalize(order="given")): the scene path numbers its beds itself (prepare.order, before
+    anything refers to an id), so a run file's particle ids are the prepared state's."""
     b = ModelBuilder(gravity=cfg.gravity, normal_force=cfg.contact.normal_force)
     add_materials(b, cfg)
     b.add_particles(x, radius, cfg.soil.material, velocity=velocity)
     add_walls(b, cfg, moving=moving, start_time=start_time, sensor=sensor)
     for w in extra_walls:
         b.add_wall(w)
-    return b.finalize(device)
+    return b.finalize(device, order="given")
 
 
 def _press(model, solver, state, contacts, w, pressure, speed, hold_time, log, stop=None):

@@ -8,8 +8,18 @@ neighbour list is dem_warp.contacts (Contacts), the bonds dem_warp.bonds (Bonds)
     builder.add_wall(Wall("floor", *geometry.plate(...), material="soil"))
     model = builder.finalize("cpu")
     state = model.state()
+    x = state.read("x")                  # [N, 3] m, row i the particle add_particles gave id i
 
 Everything is SI.  Warp arrays live on ``model.device``.
+
+The particle numbering: ``finalize`` renumbers the particles so that neighbours lie close in memory (its
+``order``, default "morton": broadphase.spatial_order, as prepare.order numbers a scene's beds), because the step's gathers run several times slower
+on a bed numbered at random (BENCHMARKS.md, 'Beds a user would have').  The solver's arrays -- State's
+fields, Model's per-particle arrays, the neighbour list, the bonds -- are in that numbering: row k is the
+particle ``Model.particle_id[k]`` of the caller's numbering (the ids add_particles returned).  What a user
+reads or writes by id goes through ``State.read`` / ``State.write`` and ``Model.to_caller`` /
+``Model.to_solver``; checkpoints carry ``particle_id``.  ``finalize(order="given")`` keeps the caller's
+numbering (the scene path's, which numbers its beds itself: prepare.order).
 """
 from __future__ import annotations
 
@@ -20,11 +30,29 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
+from .broadphase import spatial_order
 from .errors import ConfigError, check_range
 from .laws.normal import PairParams
 from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
 
 MOTIONS = {"fixed": 0, "sine": 1, "velocity": 2, "free": 3}
+PARTICLE_ORDERS = ("morton", "cells", "given")
+"""ModelBuilder.finalize's numberings (particle_numbering)."""
+
+
+def particle_numbering(x, radius, order: str) -> np.ndarray:
+    """The solver's numbering of particles at ``x`` [m], shape [N, 3], radii ``radius`` [m], shape [N]: the
+    permutation [N] (solver row -> caller id).  "given": the identity; "morton" / "cells": by the cell of
+    2 max(radius) each lies in (broadphase.spatial_order), the points of one cell by position (x, then y,
+    then z), so that the numbering is a function of the positions alone, whatever order they were given in
+    (tests/test_numbering.py)."""
+    if order not in PARTICLE_ORDERS:
+        raise ConfigError("finalize.order", order, "one of " + ", ".join(repr(o) for o in PARTICLE_ORDERS))
+    x = np.asarray(x, np.float64)
+    if order == "given" or len(x) < 2:
+        return np.arange(len(x), dtype=np.int64)
+    by_position = np.lexsort((x[:, 2], x[:, 1], x[:, 0]))
+    return by_position[spatial_order(x[by_position], 2.0 * float(np.max(radius)), order)].astype(np.int64)
 
 
 @dataclass
@@ -152,14 +180,17 @@ class ModelBuilder:
         self.walls.append(wall)
         return len(self.walls) - 1
 
-    def finalize(self, device=None) -> "Model":
-        return Model(self, device)
+    def finalize(self, device=None, order: str = "morton") -> "Model":
+        """The Model on ``device``, its particles renumbered as ``order`` says (particle_numbering: "morton",
+        the default, "cells", or "given" to keep the ids add_particles returned as the solver's rows);
+        Model.particle_id maps the solver's rows back to those ids."""
+        return Model(self, device, order=order)
 
 
 class Model:
     """Static data of a simulation, on one Warp device."""
 
-    def __init__(self, builder: ModelBuilder, device=None):
+    def __init__(self, builder: ModelBuilder, device=None, order: str = "given"):
         self.device = wp.get_device(device)
         self.material_table = builder.materials
         mats = builder.materials.materials
@@ -171,14 +202,28 @@ class Model:
         if self.particle_count == 0:
             raise ConfigError("particles", 0, "at least one particle")
         rad = np.concatenate(builder._rad)
-        mat = np.concatenate(builder._mat)
-        fixed = np.concatenate(builder._fixed)
+        perm = particle_numbering(pos, rad, order)
+        self.particle_id = perm
+        """The caller's id (add_particles' numbering) of each solver row, shape [N] int64: row k of every
+        per-particle array is the particle particle_id[k]."""
+        self.solver_index = np.empty_like(perm)
+        """The solver row of each caller id, shape [N] int64 (the inverse of particle_id)."""
+        self.solver_index[perm] = np.arange(len(perm))
+        self.renumbered = bool(np.any(perm != np.arange(len(perm))))
+        """Whether the solver's rows differ from the caller's ids."""
+        self.numbering = order
+        """finalize's ``order``."""
+        pos, rad = pos[perm], rad[perm]
+        mat = np.concatenate(builder._mat)[perm]
+        fixed = np.concatenate(builder._fixed)[perm]
         dens = np.array([m.density for m in mats])[mat]
         mass = dens * (4.0 / 3.0) * math.pi * rad**3
         inertia = 0.4 * mass * rad**2
         self.radius_np, self.material_np, self.mass_np, self.fixed_np = rad, mat, mass, fixed
+        """Radius [m], material id, mass [kg] and kinematic flag of each particle, shape [N], in the solver's rows
+        (as every per-particle array of the model and the state; to_caller gives the caller's ids)."""
         self.initial_positions = pos
-        self.initial_velocities = np.concatenate(builder._vel)
+        self.initial_velocities = np.concatenate(builder._vel)[perm]
         self.radius_max = float(rad.max())
         d = self.device
         p = K.Particles()
@@ -344,9 +389,30 @@ class Model:
     def state(self) -> "State":
         return State(self)
 
+    # the caller's numbering (finalize's order) ----------------------------------------------------------------
+    def to_caller(self, values):
+        """A per-particle array in the solver's rows (shape [N, ...]) in the caller's ids: row i is the
+        particle add_particles gave id i.  A copy; the same array where the model was not renumbered."""
+        values = np.asarray(values)
+        self._check_rows(values, "to_caller")
+        return values[self.solver_index] if self.renumbered else values.copy()
+
+    def to_solver(self, values):
+        """A per-particle array in the caller's ids (shape [N, ...]) in the solver's rows (to_caller's inverse):
+        what a kernel's array or a per-particle argument (Bonds.form's contact_radius) takes."""
+        values = np.asarray(values)
+        self._check_rows(values, "to_solver")
+        return values[self.particle_id] if self.renumbered else values.copy()
+
+    def _check_rows(self, values, what):
+        if values.ndim == 0 or len(values) != self.particle_count:
+            raise ConfigError(f"Model.{what}", f"shape {values.shape}",
+                              f"one row per particle, shape [{self.particle_count}, ...]")
+
 
 class State:
-    """Per-particle quantities that change every step (all shape [N])."""
+    """Per-particle quantities that change every step (all shape [N], in the solver's rows: row k is the
+    caller's particle ``particle_id[k]``; ``read`` / ``write`` take the caller's ids)."""
 
     def __init__(self, model: Model):
         d = model.device
@@ -379,6 +445,35 @@ class State:
         self.walls = model.wall_data
         """The model's walls, whose ``offset`` [m] and ``velocity`` [m/s] (shape [W]) are state for a free wall
         (Motion kind "free"): checkpoints carry them, ``clear_motion`` zeroes the velocities."""
+        self.particle_id = model.particle_id
+        """The caller's id of each row, shape [N] int64 (Model.particle_id): the per-particle fields above are
+        in the solver's rows; ``read`` and ``write`` take the caller's ids."""
+        self._solver_index = model.solver_index
+        self._renumbered = model.renumbered
+
+    FIELDS = ("x", "v", "omega", "x_comp", "v_comp", "f", "torque", "rolling", "load", "f_ext")
+    """The per-particle fields read and write take by name."""
+
+    def read(self, name: str) -> np.ndarray:
+        """Field ``name`` (one of FIELDS) as a host array in the caller's ids: row i is the particle
+        add_particles gave id i (shape [N, 3] or [N]; the field's unit)."""
+        a = self._field(name).numpy()
+        return a[self._solver_index] if self._renumbered else a
+
+    def write(self, name: str, values) -> None:
+        """Set field ``name`` (one of FIELDS) from ``values`` in the caller's ids (shape [N, 3] or [N], the
+        field's unit): e.g. a user load, ``state.write("f_ext", forces)``."""
+        arr = self._field(name)
+        values = np.asarray(values, dtype=np.float32)
+        shape = (arr.shape[0], 3) if arr.dtype == wp.vec3 else (arr.shape[0],)
+        if values.shape != shape:
+            raise ConfigError(f"State.write({name!r})", f"shape {values.shape}", f"shape {list(shape)}")
+        arr.assign(values[self.particle_id] if self._renumbered else values)
+
+    def _field(self, name):
+        if name not in self.FIELDS:
+            raise ConfigError("State field", name, "one of " + ", ".join(self.FIELDS))
+        return getattr(self, name)
 
     @property
     def t(self) -> float:

@@ -144,7 +144,8 @@ def network_frequency(springs: Springs, mass, radius, fixed=None, *, tol=1e-6) -
 
 def bed_springs(model, x, bonds=None, *, contacts=True) -> Springs:
     """The springs of a bed: its intact bonds, and with ``contacts`` the touching particle pairs in the
-    positions ``x`` [m] (N, 3)."""
+    positions ``x`` [m] (N, 3), in the solver's rows as the model's arrays (``state.x.numpy()``;
+    ``model.to_solver`` turns the caller's ids into them)."""
     parts = []
     if bonds is not None and bonds.count:
         act = bonds.data.active.numpy()[: bonds.count] != 0
@@ -157,7 +158,8 @@ def bed_springs(model, x, bonds=None, *, contacts=True) -> Springs:
 
 def step_limit(model, x, bonds=None, *, contacts=True) -> float:
     """2 / omega_max [s]: the largest step symplectic Euler takes stably for the bonds (and, with ``contacts``,
-    the touching pairs) of the bed in positions ``x`` [m] (N, 3); inf when nothing couples the particles."""
+    the touching pairs) of the bed in positions ``x`` [m] (N, 3, the solver's rows: bed_springs); inf when nothing
+    couples the particles."""
     s = bed_springs(model, x, bonds, contacts=contacts)
     w = network_frequency(s, model.mass_np, model.radius_np, model.fixed_np)
     return 2.0 / w if w > 0 else math.inf

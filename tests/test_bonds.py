@@ -38,7 +38,7 @@ def kinematic_pair(device, v_rel=(0, 0, 0), w_rel=(0, 0, 0), params=None):
     gap = 2 * R * 1.01
     model, state, solver, c, bonds, p = bonded(device, [[0, 0, 0], [gap, 0, 0]], fixed=True,
                                                velocity=[[0, 0, 0], list(v_rel)], params=params)
-    state.omega.assign(np.array([[0, 0, 0], list(w_rel)], dtype=np.float32))
+    state.write("omega", np.array([[0, 0, 0], list(w_rel)]))
     assert bonds.count == 1
     return model, state, solver, c, bonds, p
 
@@ -138,7 +138,7 @@ def test_chain_wave_speed(device):
     # start from the mode shape as a velocity field (bonds start unstressed)
     v0 = np.zeros((N, 3), np.float32)
     v0[:, 0] = om1 * u0
-    state.v.assign(v0)
+    state.write("v", v0)  # v0 in the chain's own numbering
     period = 2 * math.pi / om1
     steps = int(3 * period / solver.dt)
     xs = []
@@ -228,7 +228,7 @@ def test_bonded_pair_conserves_energy(device):
     dt = 0.02 / om
     model, state, solver, c, bonds, p = bonded(device, [[0, 0, 0], [L, 0, 0]], gap_radius=1.03, dt=dt,
                                                velocity=[[0.002, 0.001, 0], [-0.002, -0.001, 0]])
-    state.omega.assign(np.array([[0.3, 0, 0], [-0.3, 0, 0]], np.float32))
+    state.write("omega", np.array([[0.3, 0, 0], [-0.3, 0, 0]]))
     E = []
     for _ in range(6000):
         solver.step(state, c, bonds)

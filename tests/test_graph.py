@@ -42,7 +42,7 @@ def scene(device, half, graph, spacing, capacity=16, slot_major=None):
     c = solver.contacts(state)
     bonds = None
     if spacing < 2.01 * R:
-        bottom = np.nonzero(g[:, 2] == 0)[0]
+        bottom = model.solver_index[np.nonzero(g[:, 2] == 0)[0]]  # the lowest layer's solver rows
         bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)
         keep = np.isin(bonds.pairs, bottom).all(1)
         bonds = dw.Bonds(model, bonds.pairs[keep], bonds.params)

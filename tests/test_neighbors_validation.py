@@ -48,13 +48,13 @@ def test_neighbor_list_equals_brute_force_with_rebuilds_and_growth(device, rng, 
     assert c.half == half and c.slot_major == slot_major
     assert c.grow_count >= 1 and c.capacity > 2
     xs = state.x.numpy().astype(np.float64)
-    assert listed_pairs(c) == brute_pairs(xs, r, c.skin)
+    assert listed_pairs(c) == brute_pairs(xs, model.radius_np, c.skin)  # (both in the solver's rows)
     # move everything a lot and rebuild: still exact
     for _ in range(2):
         state.x.assign((xs + rng.normal(0, 0.01, xs.shape)).astype(np.float32))
         solver.rebuild(state, c)
         xs = state.x.numpy().astype(np.float64)
-        assert listed_pairs(c) == brute_pairs(xs, r, c.skin)
+        assert listed_pairs(c) == brute_pairs(xs, model.radius_np, c.skin)  # (both in the solver's rows)
 
 
 def test_rebuild_triggers_after_half_skin(device):

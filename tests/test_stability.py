@@ -48,13 +48,13 @@ def test_the_stiffness_is_the_bond_kernels_linearisation(device):
         w = rng.normal(0, 2.0, (2, 3))
         model = _model(device, x, r, fixed=True, velocity=v)
         state = model.state()
-        state.omega.assign(w.astype(np.float32))
+        state.write("omega", w)
         dt = 1e-5
         solver, c, bonds = _form(model, state, dt, 1.05)
         assert bonds.count == 1
         solver.step(state, c, bonds)
-        load = np.hstack([state.f.numpy(), state.torque.numpy()]).astype(np.float64)
-        springs = stability.bond_springs(x, r, bonds.pairs, bonds.params)
+        load = np.hstack([state.read("f"), state.read("torque")]).astype(np.float64)  # in x's numbering
+        springs = stability.bond_springs(x, r, bonds.caller_pairs(), bonds.params)
         q = np.hstack([v, w]) * dt
         ref = -stability.apply_stiffness(springs, q)
         assert np.allclose(load, ref, rtol=0, atol=1e-4 * np.abs(ref).max()), (load, ref)
@@ -139,7 +139,7 @@ def test_the_network_frequency_is_where_a_random_bonded_network_becomes_unstable
     below 2/omega_max (here 0.70 x: 10 bonds on the most bonded particle)."""
     x = _random_network(11)
     model, state, bonds, _ = _energy_growth(device, x, 1e-6, 50)
-    springs = stability.bed_springs(model, x, bonds, contacts=False)
+    springs = stability.bed_springs(model, model.to_solver(x), bonds, contacts=False)
     limit = 2.0 / stability.network_frequency(springs, model.mass_np, model.radius_np)
     solver = dw.Solver(model, dt=1e-6)
     gersh, z = solver.bond_time_step_bound(bonds)
@@ -155,8 +155,8 @@ def test_contacts_add_hertz_mindlin_tangent_springs():
     d = 1e-5
     x = np.array([[0.0, 0, 0], [2 * R - d, 0, 0], [5 * R, 0, 0]])
     model = _model("cpu", x, R)
-    s = stability.bed_springs(model, x, None, contacts=True)
-    assert len(s.i) == 1 and (s.i[0], s.j[0]) == (0, 1)
+    s = stability.bed_springs(model, model.to_solver(x), None, contacts=True)
+    assert len(s.i) == 1 and sorted(model.particle_id[[s.i[0], s.j[0]]]) == [0, 1]
     pa = model.pair_numpy
     rs = R / 2
     assert s.kn[0] == pytest.approx(2 * pa["E_star"][0, 0] * math.sqrt(rs * d), rel=1e-9)
@@ -164,6 +164,7 @@ def test_contacts_add_hertz_mindlin_tangent_springs():
     assert s.li[0] == pytest.approx(R - d / 2, rel=1e-9)
     xs = _random_network(5) * 0.999  # the closest pairs now overlap slightly
     model, state, bonds, _ = _energy_growth("cpu", xs, 1e-6, 50)
+    xs = model.to_solver(xs)
     assert stability.step_limit(model, xs, bonds, contacts=True) <= stability.step_limit(model, xs, bonds, contacts=False)
 
 

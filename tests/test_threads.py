@@ -242,7 +242,7 @@ def test_slab_layout_resumes_from_a_checkpoint_bit_for_bit(tmp_path):
     positions) continues bit for bit; one restored into the serial half list continues to rounding."""
     from dem_warp import checkpoint
     model, state, solver, c, bonds = _slab_bed(2)
-    state.v.assign(np.random.default_rng(1).normal(0, 1.0, (model.particle_count, 3)).astype(np.float32))
+    state.write("v", np.random.default_rng(1).normal(0, 1.0, (model.particle_count, 3)))
     solver.advance(state, c, bonds, 50)
     path = tmp_path / "ck.nc"
     checkpoint.save(path, state, c, bonds)
@@ -449,7 +449,7 @@ def test_threaded_build_gives_the_serial_list(capacity):
     for threads in (1, 2, 3):
         model, state, solver, c, bonds = _slab_bed(threads)
         solver.neighbor_capacity = capacity
-        state.v.assign(np.random.default_rng(5).normal(0, 0.05, (model.particle_count, 3)).astype(np.float32))
+        state.write("v", np.random.default_rng(5).normal(0, 0.05, (model.particle_count, 3)))
         for _ in range(40):  # tangential history to carry
             solver.step(state, c, bonds)
         c2 = solver.contacts(state)  # a fresh list at `capacity`, grown as needed
