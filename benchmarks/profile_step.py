@@ -22,6 +22,7 @@ import time
 
 import warp as wp
 
+import bench_bed
 from bench_bed import build, read_liggghts_data
 
 # bytes per particle-step if every access went to DRAM (benchmarks/NOTES.md); None: not modelled
@@ -35,10 +36,13 @@ def main():
     ap.add_argument("--bonds", action="store_true")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--bed", help="a LIGGGHTS data file instead of the lattice (bench_bed --bed); --n ignored")
+    ap.add_argument("--numbering", choices=["given", "cells", "morton"],
+                    help="ModelBuilder.finalize's order (bench_bed --numbering; default finalize's own)")
     ap.add_argument("--threads", type=int, default=0, help="the threaded CPU step (slab layout) on N threads; with "
                                                           "N > 1 one row per kernel and thread, [k] (0: serial)")
     a = ap.parse_args()
     wp.init()
+    bench_bed.NUMBERING = a.numbering
     bed = read_liggghts_data(a.bed) if a.bed else None
     model, state, solver, contacts, bl = build(a.n, a.device, a.bonds, graph=False, threads=a.threads or None,
                                                order="file" if bed else "lattice", bed=bed)
