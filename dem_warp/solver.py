@@ -40,9 +40,13 @@ def auto_threads(model: Model) -> int | None:
     import os
     if model.device.is_cuda or model.particle_count < AUTO_THREADS_MIN_PARTICLES:
         return None
-    env = os.environ.get("DEM_WARP_CORES", "")
+    env = os.environ.get("DEM_WARP_CORES", "").strip()
     if env:
-        return max(1, int(env))
+        if not env.isdigit() or int(env) < 1:
+            from .errors import ConfigError
+            raise ConfigError("DEM_WARP_CORES", env, "a whole number of cores >= 1 (or unset: the cores this "
+                              "process may use)")
+        return int(env)
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux

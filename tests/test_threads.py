@@ -344,6 +344,11 @@ def test_auto_threads_step_big_beds_on_every_core_and_small_ones_serially(monkey
     assert s.threads == len(os.sched_getaffinity(0)) and s.layout == "slab"
     monkeypatch.setenv("DEM_WARP_CORES", "3")
     assert dw.Solver(model, dt=1e-6, threads="auto").threads == 3
+    from dem_warp.errors import ConfigError
+    for bad in ("two", "0"):  # a bad value: one line naming the variable, not a traceback from int()
+        monkeypatch.setenv("DEM_WARP_CORES", bad)
+        with pytest.raises(ConfigError, match="DEM_WARP_CORES"):
+            dw.Solver(model, dt=1e-6, threads="auto")
 
 
 def test_cli_threads_takes_auto_a_count_or_zero():
