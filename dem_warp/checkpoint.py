@@ -118,7 +118,7 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
         "time": state.time.numpy(), "step_count": np.array([state.step_count], dtype=np.int64),
         "wall_offset": state.walls.offset.numpy(), "wall_velocity": state.walls.velocity.numpy(),
     }
-    if state._renumbered:  # the rows are the solver's: the caller's id of each (Model.particle_id)
+    if state.renumbered:  # the rows are the solver's: the caller's id of each (Model.particle_id)
         out["particle_id"] = np.asarray(state.particle_id, np.int64)
     if contacts is not None:
         cnt, idx, sh = contacts.numpy_lists()  # particle-major [N, K] whatever the device's storage order

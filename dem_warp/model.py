@@ -13,8 +13,9 @@ neighbour list is dem_warp.contacts (Contacts), the bonds dem_warp.bonds (Bonds)
 Everything is SI.  Warp arrays live on ``model.device``.
 
 The particle numbering: ``finalize`` renumbers the particles so that neighbours lie close in memory (its
-``order``, default "morton": broadphase.spatial_order, as prepare.order numbers a scene's beds), because the step's gathers run several times slower
-on a bed numbered at random (BENCHMARKS.md, 'Beds a user would have').  The solver's arrays -- State's
+``order``, default "morton": broadphase.spatial_order, as prepare.order numbers a scene's beds), because the
+step runs up to 2.6x slower on a bed numbered at random (BENCHMARKS.md, 'The peer's settled bed, its
+numberings, and the solver numbering a bed itself').  The solver's arrays -- State's
 fields, Model's per-particle arrays, the neighbour list, the bonds -- are in that numbering: row k is the
 particle ``Model.particle_id[k]`` of the caller's numbering (the ids add_particles returned).  What a user
 reads or writes by id goes through ``State.read`` / ``State.write`` and ``Model.to_caller`` /
@@ -446,19 +447,22 @@ class State:
         """The model's walls, whose ``offset`` [m] and ``velocity`` [m/s] (shape [W]) are state for a free wall
         (Motion kind "free"): checkpoints carry them, ``clear_motion`` zeroes the velocities."""
         self.particle_id = model.particle_id
-        """The caller's id of each row, shape [N] int64 (Model.particle_id): the per-particle fields above are
-        in the solver's rows; ``read`` and ``write`` take the caller's ids."""
-        self._solver_index = model.solver_index
-        self._renumbered = model.renumbered
+        """The caller's id of each row, shape [N] int64 (Model.particle_id, the same array): the per-particle
+        fields above are in the solver's rows; ``read`` and ``write`` take the caller's ids."""
+        self.solver_index = model.solver_index
+        """The row of each caller id, shape [N] int64 (Model.solver_index, the same array)."""
+        self.renumbered = model.renumbered
+        """Whether the rows differ from the caller's ids (Model.renumbered)."""
 
     FIELDS = ("x", "v", "omega", "x_comp", "v_comp", "f", "torque", "rolling", "load", "f_ext")
     """The per-particle fields read and write take by name."""
 
     def read(self, name: str) -> np.ndarray:
         """Field ``name`` (one of FIELDS) as a host array in the caller's ids: row i is the particle
-        add_particles gave id i (shape [N, 3] or [N]; the field's unit)."""
+        add_particles gave id i (shape [N, 3] or [N]; the field's unit).  A copy, renumbered or not (on the CPU
+        ``wp.array.numpy()`` is a view of the state itself)."""
         a = self._field(name).numpy()
-        return a[self._solver_index] if self._renumbered else a
+        return a[self.solver_index] if self.renumbered else a.copy()
 
     def write(self, name: str, values) -> None:
         """Set field ``name`` (one of FIELDS) from ``values`` in the caller's ids (shape [N, 3] or [N], the
@@ -468,7 +472,7 @@ class State:
         shape = (arr.shape[0], 3) if arr.dtype == wp.vec3 else (arr.shape[0],)
         if values.shape != shape:
             raise ConfigError(f"State.write({name!r})", f"shape {values.shape}", f"shape {list(shape)}")
-        arr.assign(values[self.particle_id] if self._renumbered else values)
+        arr.assign(values[self.particle_id] if self.renumbered else values)
 
     def _field(self, name):
         if name not in self.FIELDS:

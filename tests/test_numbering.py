@@ -50,9 +50,12 @@ def _run(model, steps, bonded):
 
 def test_numbering_is_a_function_of_the_positions():
     """particle_numbering(x[p]) lists the same positions in the same order as particle_numbering(x), for any
-    permutation p: x[num(x)] == x[p][num(x[p])]; "given" is the identity; a bad order is refused by name."""
-    x, r = _cloud(500)
-    p = np.random.default_rng(1).permutation(len(x))
+    permutation p: x[num(x)] == x[p][num(x[p])] -- here with ~4 points in a cell of 2 R_max, so the order
+    within a cell (by position, not by the order given) is what is checked; "given" is the identity; a bad
+    order is refused by name."""
+    rng = np.random.default_rng(0)
+    x, r = rng.uniform(0.0, 10 * R, (500, 3)), np.full(500, R)  # 125 cells of 2 R: ~4 points each
+    p = rng.permutation(len(x))
     for order in ("cells", "morton"):
         a, b = particle_numbering(x, r, order), particle_numbering(x[p], r[p], order)
         assert np.array_equal(np.sort(a), np.arange(len(x)))
@@ -84,7 +87,10 @@ def test_reads_and_writes_take_the_callers_ids(device):
     with pytest.raises(ConfigError, match="f_ext"):
         state.write("f_ext", f[:-1])
     given = _model(x, r, device, order="given")
-    assert not given.renumbered and np.array_equal(given.state().x.numpy(), x.astype(np.float32))
+    gs = given.state()
+    assert not given.renumbered and np.array_equal(gs.x.numpy(), x.astype(np.float32))
+    gs.read("x")[:] = 0.0  # a read is a copy, renumbered or not: writing into it leaves the state alone
+    assert np.array_equal(gs.read("x"), x.astype(np.float32))
 
 
 @pytest.mark.parametrize("bonded", [False, True])
@@ -109,15 +115,26 @@ def test_the_order_given_does_not_change_the_physics(device, bonded):
 
 
 def test_renumbered_against_given_one_step(device):
-    """The renumbered bed against the same bed in the caller's numbering (finalize order "given"): after one
-    step the positions agree to float32 rounding -- only the order of each particle's force sum differs, a few
-    ulp of a force whose effect on x is dt^2 F / m, far below x's ulp: |dx| <= 2 eps |x|."""
-    x, r = _cloud(seed=7)
-    x = x[np.random.default_rng(8).permutation(len(x))]
+    """The renumbered bed against the same bed in the caller's numbering (finalize order "given"), packed so
+    that every particle presses on its neighbours (spacing 1.96 R, radii 0.99-1.0 R: overlaps of 2-5 % of R): after one step each
+    particle's force agrees to the rounding of a float32 sum taken in another order, |dF_i| <= n eps sum|terms|
+    (n <= 32 terms: neighbours, walls, gravity), sum|terms| <= load_i + m_i g (state.load: the contact-force
+    magnitudes); a particle read under another's id would differ by its whole force."""
+    rng = np.random.default_rng(7)
+    g = np.stack(np.meshgrid(*[np.arange(7)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = g * 1.96 * R + 1.05 * R + rng.uniform(-0.005 * R, 0.005 * R, g.shape)
+    r = R * rng.uniform(0.99, 1.0, len(g))
+    p = rng.permutation(len(x))
+    x, r = x[p], r[p]
     _, s1, _, _ = _run(_model(x, r, device), 1, False)
-    _, s2, _, _ = _run(_model(x, r, device, order="given"), 1, False)
+    m2 = _model(x, r, device, order="given")
+    _, s2, _, _ = _run(m2, 1, False)
+    f1, f2 = s1.read("f").astype(np.float64), s2.f.numpy().astype(np.float64)
+    load = s2.load.numpy().astype(np.float64)
+    assert np.all(load > 0.0)  # every particle in contact
     eps = float(np.finfo(np.float32).eps)
-    assert np.all(np.abs(s1.read("x") - s2.x.numpy()) <= 2 * eps * np.abs(x) + 1e-12)
+    bound = 32 * eps * (load + m2.mass_np * 9.81)
+    assert np.all(np.abs(f1 - f2).max(1) <= bound)
 
 
 def test_checkpoint_carries_the_callers_ids(tmp_path):
