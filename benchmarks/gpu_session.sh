@@ -21,6 +21,7 @@
 # calibrated: the design with the calibrated option (docs/reproduction.md) into runs/study_calibrated
 # calibrated_seed: the same on another bed (SEED=2|3; prepare.seed) into runs/study_calibrated_seed$SEED (~7 min)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
+# runprofile: a full-scale run's time by phase and by kernel (benchmarks/profile_run.py) beside the 1M bench's
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
 #         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
 # plates: the 1 M bench with a plate's contacts by its plane and by the BVH query (DEM_WARP_CUDA_PLATES=1 / 0), twice
@@ -35,7 +36,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$OUT
 filt() { grep -v "^Warp\|^Module\|CUDA Toolkit\|Devices:\|\"cpu\"\|\"cuda:0\"\|Kernel cache\|/root/.cache"; }
 tests() {
   timeout "${1:-300}" python3 -m pytest -q -p no:cacheprovider -k cuda tests/test_laws.py tests/test_impact.py \
-    tests/test_walls_rolling.py tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py tests/test_graph.py 2>&1 \
+    tests/test_walls_rolling.py tests/test_neighbors_validation.py tests/test_bonds.py tests/test_scene.py tests/test_graph.py tests/test_numbering.py 2>&1 \
     | tee "$OUT/tests_cuda.log" | tail -15
 }
 bench() {
@@ -147,6 +148,12 @@ case "${1:-all}" in
   stab)  # where the full-scale bonded bed becomes unstable, against its bond bound (docs/scene.md)
        timeout "${STAB_T:-400}" python3 scripts/stability_scan.py scenes/study.toml --device cuda:0 \
          --factors 0.8 0.88 1.0 1.05 1.1 1.25 --steps 4000 2>&1 | filt | tee "$OUT/stab.txt" | tail -12 ;;
+  runprofile)  # where a full-scale run's time goes (benchmarks/profile_run.py): the study's level-0 run, 0.2 s of
+               # vibration ($RP_SET), its 0-moment state prepared first; then the 1 M bench's kernels beside it
+       timeout "${RP_T:-420}" python3 benchmarks/profile_run.py scenes/study.toml --device cuda:0 \
+         ${RP_SET:---set time.duration=0.2 --set output.snapshot_cycle=1} --steps 100 2>&1 | filt | tee "$OUT/profile_run.txt"
+       ( cd benchmarks && timeout 100 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100 ) 2>&1 \
+         | filt | tee "$OUT/profile.txt" ;;
   profile)  # per-kernel times beside the byte model (benchmarks/NOTES.md)
        ( cd benchmarks && timeout 120 python3 profile_step.py --device cuda:0 --n 1000000 --bonds --steps 100;
          timeout 60 python3 profile_step.py --device cuda:0 --n 1000000 --steps 100 ) 2>&1 | filt | tee "$OUT/profile.txt" ;;

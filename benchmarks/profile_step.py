@@ -29,6 +29,55 @@ from bench_bed import build, read_liggghts_data
 MODEL = {"force_kernel": (1000, 810), "bond_kernel": (570, 0), "integrate_kernel": (176, 176)}
 
 
+def kernel_times(solver, state, contacts, bonds, steps, threads=0):
+    """``steps`` eager steps (Solver.step) of ``state``: ({kernel: ms summed over the steps}, wall ms a step).
+    On CUDA the kernels' device times (Warp's activity timing); on the CPU each launch's wall time (with
+    ``threads`` > 1 one entry per kernel and thread, "name [k]")."""
+    dev = solver.model.device
+    wp.synchronize_device(dev)
+    per = collections.defaultdict(float)
+    t0 = time.perf_counter()
+    if dev.is_cuda:
+        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+        for _ in range(steps):
+            solver.step(state, contacts, bonds)
+        wp.synchronize_device(dev)
+        for r in wp.timing_end():
+            per[r.name.split("_cuda_kernel")[0].split("(")[0]] += r.elapsed  # ms
+    else:
+        real, real_cmd = wp.launch, wp.Launch.launch  # the slab step replays recorded launches (K.recording)
+
+        def timer(run, kernel_of):
+            def timed(first, *args, **kw):
+                s = time.perf_counter()
+                out = run(first, *args, **kw)
+                th = threading.current_thread().name
+                per[kernel_of(first).key + (f" [{th.rsplit('_', 1)[-1]}]" if threads > 1 and "step" in th else "")] \
+                    += (time.perf_counter() - s) * 1e3
+                return out
+            return timed
+        timed, timed_cmd = timer(real, lambda k: k), timer(real_cmd, lambda cmd: cmd.kernel)
+        wp.launch, wp.Launch.launch = timed, timed_cmd
+        try:
+            for _ in range(steps):
+                solver.step(state, contacts, bonds)
+        finally:
+            wp.launch, wp.Launch.launch = real, real_cmd
+    return per, (time.perf_counter() - t0) / steps * 1e3
+
+
+def print_table(per, steps, n, bonds):
+    """One row per kernel: ms a step, share, and for the modelled kernels bytes per particle-step and GB/s."""
+    total = sum(per.values()) / steps
+    print(f"{'kernel':40s} {'ms/step':>9s} {'share':>6s} {'B/p-step':>9s} {'GB/s':>8s}")
+    for name, ms in sorted(per.items(), key=lambda kv: -kv[1]):
+        ms /= steps
+        key = next((k for k in MODEL if k in name), None) if "[" not in name else None  # a thread's part: no model
+        b = MODEL[key][0 if bonds else 1] if key else None
+        bw = f"{b * n / (ms * 1e-3) / 1e9:8.0f}" if b else f"{'':>8s}"
+        print(f"{name[:40]:40s} {ms:9.4f} {ms / total:6.1%} {b if b else '':>9} {bw}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
@@ -49,48 +98,13 @@ def main():
     for _ in range(20):
         solver.step(state, contacts, bl)
     wp.synchronize_device(a.device)
+    per, wall = kernel_times(solver, state, contacts, bl, a.steps, threads=a.threads)
     dev = wp.get_device(a.device)
-    per = collections.defaultdict(float)
-    t0 = time.perf_counter()
-    if dev.is_cuda:
-        wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-        for _ in range(a.steps):
-            solver.step(state, contacts, bl)
-        wp.synchronize_device(a.device)
-        for r in wp.timing_end():
-            per[r.name.split("_cuda_kernel")[0].split("(")[0]] += r.elapsed  # ms
-    else:
-        real, real_cmd = wp.launch, wp.Launch.launch  # the slab step replays recorded launches (K.recording)
-
-        def timer(run, kernel_of):
-            def timed(first, *args, **kw):
-                s = time.perf_counter()
-                out = run(first, *args, **kw)
-                th = threading.current_thread().name
-                per[kernel_of(first).key + (f" [{th.rsplit('_', 1)[-1]}]" if a.threads > 1 and "step" in th else "")] \
-                    += (time.perf_counter() - s) * 1e3
-                return out
-            return timed
-        timed, timed_cmd = timer(real, lambda k: k), timer(real_cmd, lambda cmd: cmd.kernel)
-        wp.launch, wp.Launch.launch = timed, timed_cmd
-        try:
-            for _ in range(a.steps):
-                solver.step(state, contacts, bl)
-        finally:
-            wp.launch, wp.Launch.launch = real, real_cmd
-    wall = (time.perf_counter() - t0) / a.steps * 1e3
     n = model.particle_count
     total = sum(per.values()) / a.steps  # with threads: the threads' busy times added
     print(f"# profile_step  device={a.device} ({dev.name})  particles={n}  bonds={'yes' if a.bonds else 'no'}  "
           f"threads={a.threads or 'serial'}  steps={a.steps}  wall {wall:.3f} ms/step, kernels {total:.3f} ms/step  rebuilds={contacts.rebuild_count}")
-    print(f"{'kernel':40s} {'ms/step':>9s} {'share':>6s} {'B/p-step':>9s} {'GB/s':>8s}")
-    for name, ms in sorted(per.items(), key=lambda kv: -kv[1]):
-        ms /= a.steps
-        key = next((k for k in MODEL if k in name), None) if "[" not in name else None  # a thread's part: no model
-        b = MODEL[key][0 if a.bonds else 1] if key else None
-        bw = f"{b * n / (ms * 1e-3) / 1e9:8.0f}" if b else f"{'':>8s}"
-        print(f"{name[:40]:40s} {ms:9.4f} {ms / total:6.1%} {b if b else '':>9} {bw}")
-
+    print_table(per, a.steps, n, a.bonds)
 
 if __name__ == "__main__":
     main()
