@@ -193,12 +193,12 @@ def main(argv=None):
                     help="CPU threads of a step (Solver(threads=N): the slab layout; 0: the default serial step)")
     ap.add_argument("--contact-load", action="store_true", help="sum the particles' contact loads every step "
                                                                   "(Solver.contact_load; a run does so only for its snapshots)")
-    ap.add_argument("--order", nargs="+", choices=["lattice", "file", "random", "morton", "cells", "both"],
+    ap.add_argument("--order", nargs="+", choices=["lattice", "file", "random", "morton", "cells", "layers", "both"],
                     default=["lattice"],
                     help="particle numbering: lattice / file (as built or read: z fastest for the lattice), random "
                          "(the same bed numbered at random: a bed built through the API in an arbitrary order), "
                          "morton / cells (broadphase.spatial_order); both: lattice and random")
-    ap.add_argument("--numbering", choices=["given", "cells", "morton"],
+    ap.add_argument("--numbering", choices=["given", "cells", "morton", "layers"],
                     help="ModelBuilder.finalize's order (default: finalize's own); given: the solver's rows are "
                          "the bed's numbering (--order), so the numberings themselves are compared")
     ap.add_argument("--bed", help="a LIGGGHTS data file (benchmarks/liggghts/make_bed.py, pour.in's settled.data) "

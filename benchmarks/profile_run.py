@@ -41,6 +41,8 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene overrides (as dem-warp run)")
     ap.add_argument("--steps", type=int, default=100, help="eager steps of the kernel table (part 2)")
+    ap.add_argument("--skin", type=float, default=None, help="the Verlet skin as a fraction of the largest radius "
+                                                              "(Solver's skin; default its own, 0.4)")
     ap.add_argument("--threads", default=None, help="CPU threads of the run's step (Run(threads=...); default serial)")
     a = ap.parse_args()
     wp.init()
@@ -50,6 +52,21 @@ def main():
     from dem_warp.solver import Solver
 
     cfg = load_scene(a.scene, a.set)
+    if a.skin is not None:  # every Solver of the run (prepare's too) with this skin; the lists read from the
+        # 0-moment state (built with prepare's skin, which they carry) rebuilt with it at the first step
+        import numpy as np
+        from dem_warp import checkpoint
+        init, restore = Solver.__init__, checkpoint.restore_contacts
+
+        def with_skin(self, model, *args, **kw):
+            kw.setdefault("skin", a.skin * model.radius_max)
+            init(self, model, *args, **kw)
+
+        def restore_with_skin(solver, arrays):
+            c = restore(solver, dict(arrays, skin=np.array([solver.skin])))
+            c.rebuild_flag.fill_(1)
+            return c
+        Solver.__init__, checkpoint.restore_contacts = with_skin, restore_with_skin
     dev = wp.get_device(a.device)
     spent = collections.defaultdict(float)  # [s] by row
     calls = collections.Counter()
@@ -113,7 +130,7 @@ def main():
                  "output writes", "solver.rebuild (outside steps)")
         print(f"# profile_run  {a.scene} {' '.join(a.set)}  device={a.device} ({dev.name})  particles={n}  "
               f"bonds={run.bonds.count if run.bonds is not None else 0}  wall {wall:.2f} s  "
-              f"graphs={'on' if run.solver.graph else 'off'}  threads={run.solver.threads or 'serial'}")
+              f"skin={run.solver.skin / run.model.radius_max:g} R_max  graphs={'on' if run.solver.graph else 'off'}  threads={run.solver.threads or 'serial'}")
         print(f"{'part of the run':34s} {'s':>8s} {'share':>6s} {'calls':>6s} {'steps':>7s} {'p-steps/s':>10s}")
         for r in outer + tuple(sorted(set(spent) - set(outer))):
             if r not in spent:
@@ -126,8 +143,11 @@ def main():
         Solver.advance, Solver.step = real_advance, real_step
         per, ms = kernel_times(run.solver, run.state, run.contacts, run.bonds, a.steps,
                                threads=int(run.solver.threads or 0))
+        listed = run.contacts.list.count.numpy()
         print(f"# the run's bonded state after it: {a.steps} eager steps, wall {ms:.3f} ms/step "
-              f"({n / (ms * 1e-3):.3g} p-steps/s eager), kernels {sum(per.values()) / a.steps:.3f} ms/step")
+              f"({n / (ms * 1e-3):.3g} p-steps/s eager), kernels {sum(per.values()) / a.steps:.3f} ms/step; "
+              f"{listed.mean():.2f} neighbours listed a particle (list half={run.contacts.half}), "
+              f"{run.contacts.rebuild_count} list builds in the run")
         print_table(per, a.steps, n, run.bonds is not None)
 
 

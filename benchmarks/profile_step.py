@@ -85,7 +85,7 @@ def main():
     ap.add_argument("--bonds", action="store_true")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--bed", help="a LIGGGHTS data file instead of the lattice (bench_bed --bed); --n ignored")
-    ap.add_argument("--numbering", choices=["given", "cells", "morton"],
+    ap.add_argument("--numbering", choices=["given", "cells", "morton", "layers"],
                     help="ModelBuilder.finalize's order (bench_bed --numbering; default finalize's own)")
     ap.add_argument("--threads", type=int, default=0, help="the threaded CPU step (slab layout) on N threads; with "
                                                           "N > 1 one row per kernel and thread, [k] (0: serial)")

@@ -239,7 +239,8 @@ def spatial_order(x, cell_size: float, curve: str = "cells"):
 
     ``curve``: "cells", the cells in row-major order with the longest axis of the points' extent slowest
     (slabs across it -- the threaded CPU step's layout, contacts.slabs -- then hold consecutive indices) and
-    the shortest fastest; "morton", the cells along a Z-order curve.  The sort is stable: points of one cell
+    the shortest fastest; "morton", the cells along a Z-order curve; "layers", the layers of cells across the
+longest axis in turn (as "cells"), each layer's cells along a 2-D Z-order curve.  The sort is stable: points of one cell
     keep their relative order, so the numbering is a function of x alone.  Done on the host (numpy)."""
     import numpy as np
 
@@ -261,6 +262,12 @@ def spatial_order(x, cell_size: float, curve: str = "cells"):
         for bit in range(21):
             for a in range(3):
                 key |= ((c[:, a] >> bit) & 1) << (3 * bit + (2 - a))
+    elif curve == "layers":
+        key = np.zeros(len(x), np.int64)
+        for bit in range(21):
+            for a in (1, 2):
+                key |= ((c[:, a] >> bit) & 1) << (2 * bit + (2 - a))
+        key |= c[:, 0] << 42
     else:
-        raise ConfigError("spatial_order.curve", curve, "one of 'cells', 'morton'")
+        raise ConfigError("spatial_order.curve", curve, "one of 'cells', 'morton', 'layers'")
     return np.argsort(key, kind="stable")

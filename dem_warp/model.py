@@ -37,7 +37,7 @@ from .laws.normal import PairParams
 from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
 
 MOTIONS = {"fixed": 0, "sine": 1, "velocity": 2, "free": 3}
-PARTICLE_ORDERS = ("morton", "cells", "given")
+PARTICLE_ORDERS = ("morton", "cells", "layers", "given")
 """ModelBuilder.finalize's numberings (particle_numbering)."""
 
 

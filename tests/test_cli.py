@@ -269,6 +269,8 @@ def test_complete_output_of_another_scene_names_the_difference(tmp_path):
         run.execute()
 
 
+@pytest.mark.skipif(not __import__("warp").is_cpu_available(),
+                    reason="this Warp has no CPU device (a build without its CPU compiler, as staged on the GPU machine)")
 def test_cpu_run_does_not_show_the_cuda_driver_warning(tmp_path):
     """`--device cpu` on a machine without a GPU: no 'CUDA driver' warning from Warp's native library."""
     out = complete_file(tmp_path / "done.nc")

@@ -57,9 +57,9 @@ def main(argv=None):
     ap.add_argument("--warmup", type=int, default=30)
     ap.add_argument("--bed", choices=["bed", "settled"], default="bed",
                     help="bed: make_bed.py's lattice (bed.data); settled: pour.in's settled bed (settled.data)")
-    ap.add_argument("--orders", nargs="+", default=["file"], choices=["file", "random", "morton", "cells"],
+    ap.add_argument("--orders", nargs="+", default=["file"], choices=["file", "random", "morton", "cells", "layers"],
                     help="dem_warp's numberings of the bed (bench_bed.bed_order); the first is the ratios' reference")
-    ap.add_argument("--numbering", choices=["given", "cells", "morton"],
+    ap.add_argument("--numbering", choices=["given", "cells", "morton", "layers"],
                     help="ModelBuilder.finalize's order (bench_bed --numbering; default finalize's own); given: "
                          "--orders are the solver's rows")
     a = ap.parse_args(argv)
