@@ -43,7 +43,7 @@ PARTICLE_ORDERS = ("morton", "cells", "layers", "given")
 
 def particle_numbering(x, radius, order: str) -> np.ndarray:
     """The solver's numbering of particles at ``x`` [m], shape [N, 3], radii ``radius`` [m], shape [N]: the
-    permutation [N] (solver row -> caller id).  "given": the identity; "morton" / "cells": by the cell of
+    permutation [N] (solver row -> caller id).  "given": the identity; "morton" / "cells" / "layers": by the cell of
     2 max(radius) each lies in (broadphase.spatial_order), the points of one cell by position (x, then y,
     then z), so that the numbering is a function of the positions alone, whatever order they were given in
     (tests/test_numbering.py)."""
@@ -183,7 +183,7 @@ class ModelBuilder:
 
     def finalize(self, device=None, order: str = "morton") -> "Model":
         """The Model on ``device``, its particles renumbered as ``order`` says (particle_numbering: "morton",
-        the default, "cells", or "given" to keep the ids add_particles returned as the solver's rows);
+        the default, "cells", "layers" (broadphase.spatial_order), or "given" to keep the ids add_particles returned as the solver's rows);
         Model.particle_id maps the solver's rows back to those ids."""
         return Model(self, device, order=order)
 

@@ -75,12 +75,13 @@ def test_spatial_order_walks_the_cells_of_a_box_in_curve_order():
     """Eight points, one in each cell of a 2 x 2 x 2 block of 1-m cells, the box longest in y (1.8 m
     between the points), then x (1.2), then z (1.1), given in a shuffled order.  "cells": key =
     (c_y * 2 + c_x) * 2 + c_z, the longest axis slowest; "morton": the cell coordinates' bits interleaved,
-    the longest axis most significant -- with one bit per axis the same key: the order (y, x, z) lexicographic."""
+    the longest axis most significant; "layers": the longest axis's cell slowest, then the other two's bits
+    interleaved -- with one bit per axis all three the same key: the order (y, x, z) lexicographic."""
     from dem_warp.broadphase import spatial_order
     c = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
     x = (c * [1.2, 1.8, 1.1] + 0.05)[np.random.default_rng(3).permutation(8)]
     expected = np.lexsort((x[:, 2], x[:, 0], x[:, 1]))
-    for curve in ("cells", "morton"):
+    for curve in ("cells", "morton", "layers"):
         np.testing.assert_array_equal(spatial_order(x, 1.0, curve), expected)
 
 
@@ -93,12 +94,14 @@ def test_spatial_order_is_stable_and_brings_neighbours_close(rng):
     x = g[rng.permutation(len(g))]
     pairs = cKDTree(x).query_pairs(1.01, output_type="ndarray")
     gap0 = np.median(np.abs(pairs[:, 0] - pairs[:, 1]))
-    for curve, limit in (("morton", 64), ("cells", 400)):  # cells of 2: 8 points; a plane of cells 10x10x8 points
-        order = spatial_order(x, 2.0, curve)
+    for curve, limit in (("morton", 64), ("cells", 400), ("layers", 400)):  # cells of 2: 8 points; a plane of
+        order = spatial_order(x, 2.0, curve)                                # cells 10x10x8 points
         inv = np.empty_like(order)
         inv[order] = np.arange(len(order))
         gap = np.median(np.abs(inv[pairs[:, 0]] - inv[pairs[:, 1]]))
         assert gap0 > 1000 and gap < limit, (curve, gap0, gap)
+        if curve != "morton":  # a layer of cells across the longest axis (x: the extents tie) is one index range
+            assert np.all(np.diff(np.floor(x[order, 0] / 2.0)) >= 0), curve
     # stable: two points in one cell keep their relative order
     y = np.array([[0.1, 0.1, 0.1], [5.0, 5.0, 5.0], [0.2, 0.2, 0.2]])
     assert spatial_order(y, 1.0, "morton").tolist() == [0, 2, 1]

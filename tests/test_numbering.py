@@ -56,7 +56,7 @@ def test_numbering_is_a_function_of_the_positions():
     rng = np.random.default_rng(0)
     x, r = rng.uniform(0.0, 10 * R, (500, 3)), np.full(500, R)  # 125 cells of 2 R: ~4 points each
     p = rng.permutation(len(x))
-    for order in ("cells", "morton"):
+    for order in ("cells", "morton", "layers"):
         a, b = particle_numbering(x, r, order), particle_numbering(x[p], r[p], order)
         assert np.array_equal(np.sort(a), np.arange(len(x)))
         assert np.array_equal(x[a], x[p][b])
