@@ -21,6 +21,7 @@
 # calibrated: the design with the calibrated option (docs/reproduction.md) into runs/study_calibrated
 # calibrated_seed: the same on another bed (SEED=2|3; prepare.seed) into runs/study_calibrated_seed$SEED (~7 min)
 # profile: per-kernel times of the 1M bench (benchmarks/profile_step.py)
+# ab: the 1 M bench (and the study run's profile) of the code before a change (.device/base) against the tree
 # runprofile: a full-scale run's time by phase and by kernel (benchmarks/profile_run.py) beside the 1M bench's
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
 #         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
@@ -148,6 +149,24 @@ case "${1:-all}" in
   stab)  # where the full-scale bonded bed becomes unstable, against its bond bound (docs/scene.md)
        timeout "${STAB_T:-400}" python3 scripts/stability_scan.py scenes/study.toml --device cuda:0 \
          --factors 0.8 0.88 1.0 1.05 1.1 1.25 --steps 4000 2>&1 | filt | tee "$OUT/stab.txt" | tail -12 ;;
+  ab)  # a change's speed on the card: the code before it (carried as .device/base/dem_warp, e.g. `git archive
+       # BASE dem_warp | tar -x -C .device/base`) against the working tree, alternated, the 1 M bench bonded and
+       # unbonded ($AB_ROUNDS rounds), then the study run's profile once each ($AB_RUN=1)
+       for r in $(seq "${AB_ROUNDS:-2}"); do
+         for side in base new; do
+           pp=/tmp/site:$PWD; [ $side = base ] && pp=/tmp/site:$PWD/.device/base
+           PYTHONPATH=$pp timeout 150 python3 benchmarks/bench_bed.py --device cuda:0 --n 1000000 --steps 300 --repeat 3 \
+             --warmup 30 2>&1 | filt | grep "bonded" | sed "s/^/$side round $r  /" | tee -a "$OUT/ab_bench.txt"
+         done
+       done
+       if [ -n "${AB_RUN:-}" ]; then
+         for side in base new; do
+           pp=/tmp/site:$PWD; [ $side = base ] && pp=/tmp/site:$PWD/.device/base
+           PYTHONPATH=$pp timeout 200 python3 benchmarks/profile_run.py scenes/study.toml --device cuda:0 \
+             --set time.duration=0.2 --set output.snapshot_cycle=1 --steps 100 2>&1 | grep "^# \|vibration\|relaxation" \
+             | sed "s/^/$side  /" | tee -a "$OUT/ab_run.txt"
+         done
+       fi ;;
   runprofile)  # where a full-scale run's time goes (benchmarks/profile_run.py): the study's level-0 run, 0.2 s of
                # vibration ($RP_SET), its 0-moment state prepared first; then the 1 M bench's kernels beside it
        timeout "${RP_T:-420}" python3 benchmarks/profile_run.py scenes/study.toml --device cuda:0 \

@@ -2,32 +2,24 @@
 import warp as wp
 
 from ..laws.bond import BondParams, bond_broken, bond_increment
-from .common import BondList, Probes, launch
+from .common import Bodies, BondList, Probes, Schedule, Sums, bodies, launch, schedule, sums
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
 
 @wp.kernel
 def bond_kernel(
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    omega: wp.array(dtype=wp.vec3),
+    body: Bodies,
     radius: wp.array(dtype=float),
     bonds: BondList,
     params: BondParams,
     dt: float,
     direct: int,
-    f_out: wp.array(dtype=wp.vec3),
-    t_out: wp.array(dtype=wp.vec3),
-    load_out: wp.array(dtype=float),
+    out: Sums,
     want_load: int,
     probes: Probes,
-    order: wp.array(dtype=int),
+    sched: Schedule,
     use_order: int,
-    slab: wp.array(dtype=int),
-    n_items: int,
-    offset: int,
-    chunk: int,
     halt: wp.array(dtype=int),
     broken_slot: int,
 ):
@@ -35,11 +27,15 @@ def bond_kernel(
     kernel gathers them), or add them to both particles (direct = 1: the CPU,
     serial and so deterministic; the outputs were zeroed before).  use_order = 1
     (the threaded slab layout): work item t is bond order[t], its probe sums
-    into the row of its lower slab."""
+    into the row of its lower slab (the work items: ``sched``, its slab the particles')."""
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+    x, v, omega = body.x, body.v, body.omega
+    f_out, t_out, load_out = out.f, out.torque, out.load
+    order, slab = sched.order, sched.slab
+    for t in range(sched.offset + tid * sched.chunk, wp.min(sched.offset + tid * sched.chunk + sched.chunk,
+                                                           sched.n_items)):
         b = t
         if use_order != 0:
             b = order[t]
@@ -123,8 +119,9 @@ def launch_bonds(state, model, bonds, probes, *, dt, direct, chunk, halt, dim, s
     state.f/torque/load when ``direct``; a bond that breaks counts into bonds.data.broken_count[broken_slot].
     ``order`` and ``slab`` (the slab layout): the bonds order[start:end], probe sums in the rows of the slabs;
     ``contact_load`` False: the bond forces' magnitudes not added to state.load."""
-    launch(bond_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, radius=model.particles.radius,
-           bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, f_out=state.f, t_out=state.torque,
-           load_out=state.load, want_load=int(contact_load), probes=probes, order=bonds.data.i if order is None else order,
-           use_order=int(order is not None), slab=bonds.data.i if slab is None else slab,
-           n_items=bonds.count if end is None else end, offset=start, chunk=chunk, halt=halt, broken_slot=broken_slot)
+    launch(bond_kernel, dim, model.device, body=bodies(state), radius=model.particles.radius,
+           bonds=bonds.data, params=bonds.params, dt=dt, direct=direct, out=sums(state),
+           want_load=int(contact_load), probes=probes,
+           sched=schedule(bonds.data.i if order is None else order, bonds.data.i if slab is None else slab,
+                          bonds.count if end is None else end, start, chunk),
+           use_order=int(order is not None), halt=halt, broken_slot=broken_slot)

@@ -68,6 +68,82 @@ class Particles:
 
 
 @wp.struct
+class Bodies:
+    """The particles' state a force kernel reads (State's arrays, the solver's rows)."""
+    x: wp.array(dtype=wp.vec3)
+    """Position [m], shape [N]."""
+    x_comp: wp.array(dtype=wp.vec3)
+    """Kahan compensation of x [m], shape [N] (the wall contacts' float64 position x + x_comp)."""
+    v: wp.array(dtype=wp.vec3)
+    """Velocity [m/s], shape [N]."""
+    omega: wp.array(dtype=wp.vec3)
+    """Angular velocity [rad/s], shape [N]."""
+    f_ext: wp.array(dtype=wp.vec3)
+    """External force [N], shape [N]."""
+
+
+@wp.struct
+class Sums:
+    """The per-particle sums a force kernel writes (State's arrays)."""
+    f: wp.array(dtype=wp.vec3)
+    """Total force [N], shape [N]."""
+    torque: wp.array(dtype=wp.vec3)
+    """Contact and bond torque [N m], shape [N]."""
+    rolling: wp.array(dtype=float)
+    """Rolling-friction torque magnitude [N m], shape [N]."""
+    load: wp.array(dtype=float)
+    """Contact and bond force magnitudes [N], shape [N]."""
+
+
+@wp.struct
+class Schedule:
+    """Which particles a launch visits: work items offset .. n_items - 1, ``chunk`` consecutive items a
+    thread; item t is particle t, or order[t] in the slab layout (half = 2)."""
+    order: wp.array(dtype=int)
+    """Particle of each work item (the slab layout's work order), shape [>= n_items]."""
+    slab: wp.array(dtype=int)
+    """Slab of each particle (its walls' and probes' sums row), shape [N]."""
+    n_items: int
+    """End of the work items [-]."""
+    offset: int
+    """First work item [-]."""
+    chunk: int
+    """Work items a thread [-]."""
+
+
+def bodies(state) -> Bodies:
+    """The Bodies view of ``state`` (a dem_warp.model.State), kept on it while its arrays stay the same ones
+    (held, so compared by identity)."""
+    key = (state.x, state.x_comp, state.v, state.omega, state.f_ext)
+    hit = getattr(state, "_bodies", None)
+    if hit is None or any(a is not b for a, b in zip(hit[0], key)):
+        b = Bodies()
+        b.x, b.x_comp, b.v, b.omega, b.f_ext = state.x, state.x_comp, state.v, state.omega, state.f_ext
+        hit = (key, b)
+        state._bodies = hit
+    return hit[1]
+
+
+def sums(state) -> Sums:
+    """The Sums view of ``state``, kept on it while its arrays stay the same."""
+    key = (state.f, state.torque, state.rolling, state.load)
+    hit = getattr(state, "_sums", None)
+    if hit is None or any(a is not b for a, b in zip(hit[0], key)):
+        s = Sums()
+        s.f, s.torque, s.rolling, s.load = state.f, state.torque, state.rolling, state.load
+        hit = (key, s)
+        state._sums = hit
+    return hit[1]
+
+
+def schedule(order, slab, n_items: int, offset: int, chunk: int) -> Schedule:
+    """A Schedule of these values (a fresh struct: launches record it by value)."""
+    s = Schedule()
+    s.order, s.slab, s.n_items, s.offset, s.chunk = order, slab, int(n_items), int(offset), int(chunk)
+    return s
+
+
+@wp.struct
 class Walls:
     count: int
     mesh: wp.array(dtype=wp.uint64)

@@ -9,18 +9,17 @@ from ..laws.contact import hertz_mindlin
 from ..laws.normal import PairParams
 from ..laws.rolling import rolling_torque_magnitude
 from .bonds import bonded_pair
-from .common import BondList, NeighborList, Particles, Probes, Walls, launch, nbr_slot
+from .common import (Bodies, BondList, NeighborList, Particles, Probes, Schedule, Sums, Walls, bodies, launch,
+                     nbr_slot, schedule, sums)
 from .walls import closest_point_triangle64, plate_foot
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
 
 @wp.func
-def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int, x: wp.array(dtype=wp.vec3),
-                  v: wp.array(dtype=wp.vec3), omega: wp.array(dtype=wp.vec3), particles: Particles,
-                  pairs: wp.array(dtype=PairParams), material_count: int, nbr: NeighborList, bonds: BondList,
-                  contact_bonded: int, probes: Probes, probe: int, dt: float, f_out: wp.array(dtype=wp.vec3),
-                  t_out: wp.array(dtype=wp.vec3), roll_out: wp.array(dtype=float), load_out: wp.array(dtype=float),
+def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: float, mat_i: int, body: Bodies,
+                  particles: Particles, pairs: wp.array(dtype=PairParams), material_count: int, nbr: NeighborList,
+                  bonds: BondList, contact_bonded: int, probes: Probes, probe: int, dt: float, out: Sums,
                   half: int, row: int, any_probes: int, want_load: int,
                   f_in: wp.vec3, tq_in: wp.vec3, roll_in: float, load_in: float, sig_in: wp.mat33):
     """Particle i's Hertz-Mindlin contacts with its list neighbours, added to the sums passed in (in the same
@@ -37,7 +36,7 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
     for k in range(nbr.count[i]):
         slot = nbr_slot(nbr, i, k)
         j = nbr.index[slot]
-        d = x[j] - xi
+        d = body.x[j] - xi
         dist = wp.length(d)
         rj = particles.radius[j]
         delta = ri + rj - dist
@@ -57,7 +56,7 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                 m_star = mj
             li = ri - 0.5 * delta
             lj = rj - 0.5 * delta
-            v_rel = vi - v[j] + wp.cross(wi * li + omega[j] * lj, n)
+            v_rel = vi - body.v[j] + wp.cross(wi * li + body.omega[j] * lj, n)
             fc, ft, fp, xi_t = hertz_mindlin(delta, n, v_rel, nbr.shear[slot], dt, pp, r_star, m_star)
             nbr.shear[slot] = xi_t
             f += fc
@@ -68,11 +67,11 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
             if probe >= 0:
                 sig += wp.outer(li * n, fc)
             if half != 0:
-                wp.atomic_add(f_out, j, -fc)
-                wp.atomic_add(t_out, j, wp.cross(lj * n, ft))
-                wp.atomic_add(roll_out, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
+                wp.atomic_add(out.f, j, -fc)
+                wp.atomic_add(out.torque, j, wp.cross(lj * n, ft))
+                wp.atomic_add(out.rolling, j, rolling_torque_magnitude(pp.mu_r, fp, lj))
                 if want_load != 0:
-                    wp.atomic_add(load_out, j, wp.length(fc))
+                    wp.atomic_add(out.load, j, wp.length(fc))
                 if any_probes != 0 and probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
@@ -315,11 +314,7 @@ def force_kernel_for(half: int, probes: bool, check_bonded: bool, load: bool = T
 def _make_force_kernel(HALF: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int, BLOCKS: int):
     @wp.kernel(enable_backward=False, module="unique", launch_bounds=(256, BLOCKS) if BLOCKS > 0 else None)
     def force_kernel(
-        x: wp.array(dtype=wp.vec3),
-        x_comp: wp.array(dtype=wp.vec3),
-        v: wp.array(dtype=wp.vec3),
-        omega: wp.array(dtype=wp.vec3),
-        f_ext: wp.array(dtype=wp.vec3),
+        body: Bodies,
         particles: Particles,
         pairs: wp.array(dtype=PairParams),
         material_count: int,
@@ -332,15 +327,8 @@ def _make_force_kernel(HALF: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, P
         use_bonds: int,
         probes: Probes,
         dt: float,
-        f_out: wp.array(dtype=wp.vec3),
-        t_out: wp.array(dtype=wp.vec3),
-        roll_out: wp.array(dtype=float),
-        load_out: wp.array(dtype=float),
-        order: wp.array(dtype=int),
-        slab: wp.array(dtype=int),
-        n_items: int,
-        offset: int,
-        chunk: int,
+        out: Sums,
+        sched: Schedule,
         halt: wp.array(dtype=int),
     ):
         """Forces and torques on each particle.
@@ -357,19 +345,20 @@ def _make_force_kernel(HALF: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, P
         tid = wp.tid()
         if halt[0] != 0:
             return
-        for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+        for t in range(sched.offset + tid * sched.chunk,
+                       wp.min(sched.offset + tid * sched.chunk + sched.chunk, sched.n_items)):
             i = t
             row = int(0)
             if wp.static(HALF) == 2:
-                i = order[t]
-                row = slab[i]
-            xi = x[i]
-            vi = v[i]
-            wi = omega[i]
+                i = sched.order[t]
+                row = sched.slab[i]
+            xi = body.x[i]
+            vi = body.v[i]
+            wi = body.omega[i]
             ri = particles.radius[i]
             mi = particles.mass[i]
             mat_i = particles.material[i]
-            f = mi * gravity + f_ext[i]
+            f = mi * gravity + body.f_ext[i]
             tq = wp.vec3(0.0)
             roll = float(0.0)
             probe = int(-1)
@@ -379,34 +368,35 @@ def _make_force_kernel(HALF: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, P
             load = float(0.0)
 
             # ---------------- particle-particle (the list), walls (triangle meshes), bonds (the CSR index)
-            f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, x, v, omega, particles, pairs,
+            f, tq, roll, load, sig = pair_contacts(i, xi, vi, wi, ri, mi, mat_i, body, particles, pairs,
                                                    material_count, nbr, bonds, wp.static(CONTACT_BONDED), probes, probe,
-                                                   dt, f_out, t_out, roll_out, load_out, wp.static(HALF), row,
-                                                   wp.static(PROBES), wp.static(LOAD), f, tq, roll, load, sig)
+                                                   dt, out, wp.static(HALF), row, wp.static(PROBES), wp.static(LOAD),
+                                                   f, tq, roll, load, sig)
             if wp.static(PLATES) != 0:
-                f, tq, roll, load, sig = wall_contacts_plates(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs,
+                f, tq, roll, load, sig = wall_contacts_plates(i, xi, vi, wi, ri, mi, mat_i, body.x_comp, pairs,
                                                               material_count, walls, wall_shear, wall_mask, probe, dt,
                                                               row, wp.static(LOAD), f, tq, roll, load, sig)
             else:
-                f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, x_comp, pairs, material_count,
+                f, tq, roll, load, sig = wall_contacts(i, xi, vi, wi, ri, mi, mat_i, body.x_comp, pairs, material_count,
                                                        walls, wall_shear, wall_mask, probe, dt, row, wp.static(LOAD),
                                                        f, tq, roll, load, sig)
             if use_bonds != 0:
-                f, tq, load, sig = bond_forces(i, xi, ri, x, particles, bonds, probe, wp.static(LOAD), f, tq, load, sig)
+                f, tq, load, sig = bond_forces(i, xi, ri, body.x, particles, bonds, probe, wp.static(LOAD), f, tq, load,
+                                               sig)
 
             if probe >= 0:
                 wp.atomic_add(probes.moment_impulse, row * probes.count + probe, sig * dt)
             if wp.static(HALF) != 0:
-                wp.atomic_add(f_out, i, f)
-                wp.atomic_add(t_out, i, tq)
-                wp.atomic_add(roll_out, i, roll)
+                wp.atomic_add(out.f, i, f)
+                wp.atomic_add(out.torque, i, tq)
+                wp.atomic_add(out.rolling, i, roll)
                 if wp.static(LOAD) != 0:
-                    wp.atomic_add(load_out, i, load)
+                    wp.atomic_add(out.load, i, load)
             else:
-                f_out[i] = f
-                t_out[i] = tq
-                roll_out[i] = roll
-                load_out[i] = load
+                out.f[i] = f
+                out.torque[i] = tq
+                out.rolling[i] = roll
+                out.load[i] = load
 
     return force_kernel
 
@@ -440,15 +430,13 @@ def launch_forces(state, model, contacts, bonds, probes, *, dt, use_bonds, conta
         raise ValueError(f"launch_forces: half = {half} with order {'given' if order is not None else 'None'}; order "
                          "goes with half = 2")
     kernel = force_variant(half, probes, contact_bonded, contact_load, model.device, options)
-    launch(kernel, dim, model.device, x=state.x, x_comp=state.x_comp, v=state.v, omega=state.omega,
-           f_ext=state.f_ext,
-           particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
+    launch(kernel, dim, model.device, body=bodies(state), particles=model.particles, pairs=model.pair_params, material_count=model.material_count,
            gravity=wp.vec3(*model.gravity), nbr=contacts.list, walls=model.wall_data if walls is None else walls,
            wall_shear=contacts.wall_shear,
            wall_mask=contacts.wall_mask, bonds=bonds.data, use_bonds=use_bonds,
-           probes=probes, dt=dt, f_out=state.f, t_out=state.torque, roll_out=state.rolling, load_out=state.load,
-           order=contacts.slab if order is None else order, slab=contacts.slab,
-           n_items=model.particle_count if end is None else end, offset=start, chunk=chunk, halt=halt)
+           probes=probes, dt=dt, out=sums(state),
+           sched=schedule(contacts.slab if order is None else order, contacts.slab,
+                          model.particle_count if end is None else end, start, chunk), halt=halt)
 
 
 @wp.kernel

@@ -1,7 +1,7 @@
 """Integration: symplectic Euler with compensated (Kahan) sums, and the device clock."""
 import warp as wp
 
-from .common import Particles, launch
+from .common import Bodies, Particles, Schedule, Sums, bodies, launch, schedule, sums
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -26,25 +26,17 @@ def kahan_add(s: wp.vec3, c: wp.vec3, inc: wp.vec3):
 
 @wp.kernel
 def integrate_kernel(
-    x: wp.array(dtype=wp.vec3),
-    v: wp.array(dtype=wp.vec3),
-    omega: wp.array(dtype=wp.vec3),
-    x_comp: wp.array(dtype=wp.vec3),
+    body: Bodies,
     v_comp: wp.array(dtype=wp.vec3),
-    f: wp.array(dtype=wp.vec3),
-    tq: wp.array(dtype=wp.vec3),
-    roll: wp.array(dtype=float),
+    sums: Sums,
     particles: Particles,
     damping: float,
     dt: float,
     x_ref: wp.array(dtype=wp.vec3),
     half_skin_sq: float,
     rebuild: wp.array(dtype=int),
-    order: wp.array(dtype=int),
+    sched: Schedule,
     use_order: int,
-    n_items: int,
-    offset: int,
-    chunk: int,
     halt: wp.array(dtype=int),
 ):
     """Semi-implicit (symplectic) Euler: v += F/m dt, x += v dt; work item t is particle t, or with
@@ -61,7 +53,11 @@ def integrate_kernel(
     tid = wp.tid()
     if halt[0] != 0:
         return
-    for t in range(offset + tid * chunk, wp.min(offset + tid * chunk + chunk, n_items)):
+    x, v, omega, x_comp = body.x, body.v, body.omega, body.x_comp
+    f, tq, roll = sums.f, sums.torque, sums.rolling
+    order = sched.order
+    for t in range(sched.offset + tid * sched.chunk, wp.min(sched.offset + tid * sched.chunk + sched.chunk,
+                                                           sched.n_items)):
         i = t
         if use_order != 0:
             i = order[t]
@@ -113,12 +109,12 @@ def integrate_kernel(
 def launch_integrate(state, model, contacts, *, damping, dt, chunk, halt, dim, start=0, end=None, order=None):
     """integrate_kernel: one symplectic Euler step of the particles [start, end) (default all), or of
     order[start:end]; flags a rebuild past half the skin."""
-    launch(integrate_kernel, dim, model.device, x=state.x, v=state.v, omega=state.omega, x_comp=state.x_comp,
-           v_comp=state.v_comp, f=state.f, tq=state.torque, roll=state.rolling, particles=model.particles,
-           damping=damping, dt=dt, x_ref=contacts.x_ref, half_skin_sq=(0.5 * contacts.skin) ** 2,
-           rebuild=contacts.rebuild_flag, order=contacts.slab if order is None else order,
-           use_order=int(order is not None), n_items=model.particle_count if end is None else end, offset=start,
-           chunk=chunk, halt=halt)
+    launch(integrate_kernel, dim, model.device, body=bodies(state), v_comp=state.v_comp, sums=sums(state),
+           particles=model.particles, damping=damping, dt=dt, x_ref=contacts.x_ref,
+           half_skin_sq=(0.5 * contacts.skin) ** 2, rebuild=contacts.rebuild_flag,
+           sched=schedule(contacts.slab if order is None else order, contacts.slab,
+                          model.particle_count if end is None else end, start, chunk),
+           use_order=int(order is not None), halt=halt)
 
 
 def launch_advance_time(state, model, *, dt, halt, steps):
