@@ -28,7 +28,7 @@
 # plates: the 1 M bench with a plate's contacts by its plane and by the BVH query (DEM_WARP_CUDA_PLATES=1 / 0), twice
 # order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
 #        needs the settled stage, which `design` leaves in prepared/)
-# Next session, in order (docs/gpu.md): the skin on the study run (profile_run --skin; runprofile done 2026-12-24)
+# Next session (docs/gpu.md): runprofile, ab and the skin done 2026-12-24 (BENCHMARKS.md, 'GPU, fourth session')
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}
