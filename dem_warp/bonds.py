@@ -109,6 +109,8 @@ class Bonds:
 
     # -- host copies for checkpoints
     def to_numpy(self):
+        """The bonds' state as numpy arrays by checkpoint name (bond_pairs [B, 2] in the solver's rows, bond_fn [N],
+        bond_ft [N], bond_mn [N m], bond_mt [N m], bond_active, bond_broken_count): what checkpoints store."""
         b = self.count
         dd = self.data
         return {"bond_pairs": self.pairs, "bond_fn": dd.fn.numpy()[:b], "bond_ft": dd.ft.numpy()[:b],
@@ -116,6 +118,8 @@ class Bonds:
                 "bond_broken_count": np.array([dd.broken_count.numpy().sum()], np.int32)}
 
     def load_numpy(self, arrays):
+        """Set the bonds' forces, moments and intact flags from a checkpoint's arrays (to_numpy's names; the pairs
+        must be this Bonds' own)."""
         b = self.count
         if b == 0:
             return

@@ -137,6 +137,8 @@ def collect(state: State, contacts: Contacts | None = None, bonds: Bonds | None 
 
 
 def write_netcdf_atomic(ds: xr.Dataset, path):
+    """Write ``ds`` to ``path`` (netCDF4) through a temporary file beside it, renamed into place: a reader never
+    sees half a file, and a failed write leaves the old one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -145,6 +147,8 @@ def write_netcdf_atomic(ds: xr.Dataset, path):
 
 
 def to_dataset(arrays: dict, attrs: dict | None = None) -> xr.Dataset:
+    """The state arrays ``arrays`` (name -> array) as an xarray Dataset, dims named ``{name}_d{i}``, with the
+    format attribute and ``attrs``."""
     vars_ = {}
     for k, a in arrays.items():
         a = np.asarray(a)
@@ -252,6 +256,8 @@ def restore_state(model: Model, arrays: dict, path="the state") -> State:
 
 
 def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
+    """The Contacts of ``solver`` from a state file's arrays: the neighbour list with its tangential histories,
+    its reference positions and wall histories, in the solver's layout (converted when the file holds another)."""
     m = solver.model
     d = m.device
     half = int(np.asarray(arrays.get("nbr_half", [0]))[0])
@@ -292,6 +298,8 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
 
 
 def restore_bonds(model: Model, arrays: dict, params) -> Bonds | None:
+    """The Bonds of ``model`` from a state file's arrays with ``params`` (laws.bond.BondParams), or None when the
+    file holds no bonds."""
     if "bond_pairs" not in arrays:
         return None
     b = Bonds(model, np.asarray(arrays["bond_pairs"]).reshape(-1, 2), params)

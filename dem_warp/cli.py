@@ -78,6 +78,8 @@ def _device(name):
 
 
 def main(argv=None):
+    """The ``dem-warp`` command: parse ``argv`` (default sys.argv[1:]) and run the subcommand; returns the exit
+    status (2 for an input or output error, reported on one line naming the key or file)."""
     ap = argparse.ArgumentParser(prog="dem-warp", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--debug", action="store_true",
                     help="show the traceback of an input or output error (default: one line naming the key or file)")

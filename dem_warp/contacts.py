@@ -121,6 +121,7 @@ class Contacts:
 
     @property
     def capacity(self) -> int:
+        """Slots per particle of the neighbour list [-]."""
         return self.list.capacity
 
     @property
@@ -130,10 +131,12 @@ class Contacts:
 
     @rebuild_count.setter
     def rebuild_count(self, value: int):
+        """Set the count of list builds (a checkpoint's), the device counter zeroed."""
         self._rebuilds_host = int(value)
         self.rebuilds_dev.zero_()
 
     def empty_list(self, capacity):
+        """A NeighborList of ``capacity`` slots a particle on this Contacts' device and layout, every count zero."""
         return _empty_list(self._n, capacity, self._device, self.slot_major)
 
     def pairs(self):

@@ -18,6 +18,7 @@ from .laws.normal import damping_beta
 
 @dataclass(frozen=True)
 class Material:
+    """A particle or wall material: density, shear modulus and Poisson ratio (SI)."""
     name: str
     density: float
     """Density rho [kg/m^3]."""
@@ -43,6 +44,7 @@ class Material:
 
 @dataclass(frozen=True)
 class Interaction:
+    """The contact coefficients of a pair of materials: restitution, static and rolling friction."""
     restitution: float
     """Coefficient of restitution e [-], in (0, 1]."""
     static_friction: float
@@ -51,6 +53,7 @@ class Interaction:
     """mu_r [-], >= 0."""
 
     def validate(self, key: str):
+        """Raise ConfigError naming ``key`` when a coefficient lies outside its range."""
         check_range(f"{key}.restitution", self.restitution, 0.0, 1.0, lo_open=True)
         check_range(f"{key}.static_friction", self.static_friction, 0.0)
         check_range(f"{key}.rolling_friction", self.rolling_friction, 0.0)
@@ -103,24 +106,28 @@ class MaterialTable:
     interactions: dict = field(default_factory=dict)
 
     def add_material(self, material: Material) -> int:
+        """Add ``material``; returns its id.  A name already used is refused (ConfigError)."""
         if any(m.name == material.name for m in self.materials):
             raise ConfigError("materials", material.name, "material names must be unique")
         self.materials.append(material)
         return len(self.materials) - 1
 
     def id(self, name: str) -> int:
+        """The id of the material called ``name`` (ConfigError listing the known names if none)."""
         for i, m in enumerate(self.materials):
             if m.name == name:
                 return i
         raise ConfigError("material", name, f"unknown material; known: {[m.name for m in self.materials]}")
 
     def set_interaction(self, a, b, interaction: Interaction):
+        """Set the Interaction of materials ``a`` and ``b`` (names or ids; the pair is unordered), validated."""
         ia = self.id(a) if isinstance(a, str) else int(a)
         ib = self.id(b) if isinstance(b, str) else int(b)
         interaction.validate(f"interactions.{self.materials[ia].name}-{self.materials[ib].name}")
         self.interactions[(min(ia, ib), max(ia, ib))] = interaction
 
     def interaction(self, a: int, b: int) -> Interaction | None:
+        """The Interaction of material ids ``a`` and ``b`` (unordered), or None when none was set."""
         return self.interactions.get((min(a, b), max(a, b)))
 
     def pair_arrays(self, rigid: np.ndarray | None = None, normal_force: str = "edem"):

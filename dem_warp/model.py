@@ -84,6 +84,7 @@ class Motion:
     """Mass of a free wall [kg] (kind "free")."""
 
     def validate(self, key):
+        """Raise ConfigError naming ``key`` when the motion's kind or its parameters are out of range."""
         if self.kind not in MOTIONS:
             raise ConfigError(f"{key}.kind", self.kind, f"one of {sorted(MOTIONS)}")
         if self.kind == "free" and not (np.isfinite(self.mass) and self.mass > 0):
@@ -95,6 +96,7 @@ class Motion:
                 raise ConfigError(f"{key}.direction", self.direction, "a non-zero vector")
 
     def vector(self):
+        """The sine's amplitude vector A dir/|dir| [m], the constant velocity [m/s], or zero for the other kinds."""
         if self.kind == "sine":
             d = np.asarray(self.direction, dtype=float)
             return self.amplitude * d / np.linalg.norm(d)
@@ -134,6 +136,7 @@ class Wall:
 
 
 class ModelBuilder:
+    """Collects materials, interactions, particles and walls; ``finalize`` makes the Model on a device."""
     def __init__(self, gravity=(0.0, 0.0, -9.81), normal_force: str = "edem"):
         """``normal_force``: "edem" (the damped normal force may pull at the end of a contact, as in EDEM) or
         "clipped" (it never pulls; beta recalibrated so the restitution is kept; docs/physics.md)."""
@@ -145,9 +148,11 @@ class ModelBuilder:
 
     # materials ---------------------------------------------------------------
     def add_material(self, material: Material) -> int:
+        """Add a Material; returns its id (names must be unique)."""
         return self.materials.add_material(material)
 
     def set_interaction(self, a, b, interaction: Interaction):
+        """Set the Interaction of two materials (names or ids, unordered)."""
         self.materials.set_interaction(a, b, interaction)
 
     # particles ---------------------------------------------------------------
@@ -175,6 +180,7 @@ class ModelBuilder:
 
     # walls -------------------------------------------------------------------
     def add_wall(self, wall: Wall) -> int:
+        """Add a Wall (its motion validated, its material known); returns its index."""
         wall.motion.validate(f"walls.{wall.name}.motion")
         if isinstance(wall.material, str):
             self.materials.id(wall.material)
@@ -315,6 +321,7 @@ class Model:
 
     # -------------------------------------------------------------------------
     def wall_index(self, name: str) -> int:
+        """Index of the wall called ``name`` (ConfigError listing the known walls if none)."""
         for k, w in enumerate(self.walls):
             if w.name == name:
                 return k
@@ -388,6 +395,7 @@ class Model:
         return best
 
     def state(self) -> "State":
+        """A fresh State of this model: the initial positions and velocities, everything else zero."""
         return State(self)
 
     # the caller's numbering (finalize's order) ----------------------------------------------------------------
@@ -481,6 +489,7 @@ class State:
 
     @property
     def t(self) -> float:
+        """Simulated time [s] (read from the device)."""
         return float(self.time.numpy()[0])
 
     def kinetic_energy(self, model: Model) -> float:

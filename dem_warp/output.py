@@ -32,6 +32,7 @@ COMPONENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 
 @dataclass(frozen=True)
 class Var:
+    """One variable of the run file's schema: its dims, units, long name, and whether every file has it."""
     dims: tuple
     units: str | None
     long_name: str
@@ -189,6 +190,7 @@ def validate(ds: xr.Dataset, *, require_attrs=True) -> xr.Dataset:
 
 
 def run_name(cfg: SceneConfig) -> str:
+    """The run's name from its scene: name, amplitude, frequency, depth and sensor distance (or probes)."""
     sens = f"_L{round(cfg.sensor.distance * 1000):d}mm" if cfg.sensor.enabled else "_probes"
     return (f"{cfg.name}_A{cfg.board.amplitude * 1000:g}mm_f{cfg.board.frequency:g}Hz"
             f"_H{round(cfg.soil.depth * 1000):d}mm{sens}")

@@ -35,9 +35,11 @@ class LogProgress:
         self.lines = 0
 
     def set_postfix(self, **kw):
+        """The fields printed after the count on the next line (k=v pairs)."""
         self.postfix = " ".join(f"{k}={v}" for k, v in kw.items())
 
     def update(self, k=1):
+        """Advance the count by ``k``; print a line when ``every`` seconds have passed since the last."""
         self.n += int(k)
         now = self.clock()
         if now - self._last >= self.every:
@@ -53,6 +55,7 @@ class LogProgress:
         self.lines += 1
 
     def close(self):
+        """Print the final line (if anything advanced since the start)."""
         if self.n > self._n0:
             self._emit(self.clock())
 

@@ -162,6 +162,7 @@ class Solver:
                               f"(z = {z} bonds on one particle; see Solver.bond_time_step_bound)")
 
     def contacts(self, state: State) -> Contacts:
+        """A Contacts for ``state`` in this solver's layout (skin, capacity, half list, slots), its list built."""
         c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity, half=self.half, slot_major=self.slot_major,
                      chunk=self.chunk)
         self.rebuild(state, c)

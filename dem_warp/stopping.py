@@ -34,11 +34,13 @@ class StopRequest:
         self.log(self.message)
 
     def install(self) -> "StopRequest":
+        """Catch SIGTERM and SIGINT (from the main thread only); returns self."""
         if threading.current_thread() is threading.main_thread():
             self._old = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGTERM, signal.SIGINT)}
         return self
 
     def restore(self):
+        """Put back the signal handlers install replaced."""
         for sig, h in self._old.items():
             signal.signal(sig, h)
         self._old = {}

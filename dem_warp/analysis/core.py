@@ -282,6 +282,7 @@ def _model(x, *p):
 
 @dataclass
 class TransmissionDistance:
+    """The effective transmission distance of one fit: where its curve falls to ``cutoff`` [m], or why not."""
     value: float
     """Distance where the fitted curve falls to the cut-off [m] (nan if not reached)."""
     reached: bool
@@ -304,6 +305,7 @@ class AttenuationFit:
     x_range: tuple = field(default=(0.0, 0.0))
 
     def curve(self, x):
+        """The fitted peak pressure [Pa] at distances ``x`` [m] (array-like; an array of the same shape)."""
         return _model(np.asarray(x, float), *self.coefficients)
 
     __call__ = curve
@@ -314,6 +316,9 @@ class AttenuationFit:
         return float(self.transmission(cutoff, x_max).value)
 
     def transmission(self, cutoff=5e3, x_max=None) -> TransmissionDistance:
+        """Where the fitted curve falls to ``cutoff`` [Pa], searched up to ``x_max`` [m] (default 3x the
+        largest fitted distance): a TransmissionDistance, nan with its reason when the curve starts below the cut-off or
+        stays above it."""
         x0, x1 = self.x_range
         x_max = 3.0 * x1 if x_max is None else x_max
         y0 = float(self.curve(x0))

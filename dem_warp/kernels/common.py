@@ -55,6 +55,7 @@ def recording():
 
 @wp.struct
 class Particles:
+    """The particles' fixed properties (Model's arrays, the solver's rows)."""
     radius: wp.array(dtype=float)
     """Radius [m], shape [N]."""
     mass: wp.array(dtype=float)
@@ -145,6 +146,7 @@ def schedule(order, slab, n_items: int, offset: int, chunk: int) -> Schedule:
 
 @wp.struct
 class Walls:
+    """The triangle-mesh walls: meshes, plates, motion and the force sums the contacts add to."""
     count: int
     mesh: wp.array(dtype=wp.uint64)
     """wp.Mesh ids, shape [W]."""
@@ -204,6 +206,8 @@ def walls_with_sums(walls, sums):
 
 @wp.struct
 class NeighborList:
+    """The Verlet neighbour list: K slots a particle, each a neighbour id and the contact's tangential
+    displacement."""
     capacity: int
     """Slots per particle K."""
     stride_i: int
@@ -220,11 +224,14 @@ class NeighborList:
 
 @wp.func
 def nbr_slot(nl: NeighborList, i: int, k: int):
+    """Index of slot k of particle i in a NeighborList's index and shear arrays."""
     return i * nl.stride_i + k * nl.stride_k
 
 
 @wp.struct
 class BondList:
+    """The parallel bonds: their particles, forces and moments, intact flags and the CSR index of each particle's
+    bonds."""
     count: int
     i: wp.array(dtype=int)
     """First particle of each bond, shape [B]."""
@@ -256,6 +263,7 @@ class BondList:
 
 @wp.struct
 class Probes:
+    """The non-intrusive probes: spherical volumes whose particles' contact moments are summed (stress)."""
     count: int
     center: wp.array(dtype=wp.vec3)
     """Probe centres [m], shape [P]."""
