@@ -40,6 +40,7 @@ wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compi
 
 @wp.struct
 class GridData:
+    """The hash grid a kernel reads: cell size, wrapped dimensions, and the particles sorted by cell."""
     inv_cell: float
     """1 / cell size [1/m]."""
     dim_x: int
@@ -54,6 +55,7 @@ class GridData:
 
 @wp.func
 def wrap_index(a: int, n: int):
+    """``a`` modulo ``n`` in [0, n) for negative ``a`` too."""
     r = a % n
     if r < 0:
         r += n
@@ -74,6 +76,7 @@ def cell_coords(g: GridData, p: wp.vec3):
 
 @wp.kernel
 def fill_int_kernel(a: wp.array(dtype=int), value: int, n: int, chunk: int):
+    """a[0:n] = value (``chunk`` items a thread)."""
     tid = wp.tid()
     for i in range(tid * chunk, wp.min(tid * chunk + chunk, n)):
         a[i] = value
@@ -82,6 +85,7 @@ def fill_int_kernel(a: wp.array(dtype=int), value: int, n: int, chunk: int):
 @wp.kernel
 def grid_count_kernel(x: wp.array(dtype=wp.vec3), g: GridData, cell_of: wp.array(dtype=int),
                       count: wp.array(dtype=int), n: int, chunk: int):
+    """The cell of each particle into ``cell_of`` and the particles of each cell counted into ``count``."""
     tid = wp.tid()
     for i in range(tid * chunk, wp.min(tid * chunk + chunk, n)):
         c = cell_coords(g, x[i])
@@ -92,6 +96,7 @@ def grid_count_kernel(x: wp.array(dtype=wp.vec3), g: GridData, cell_of: wp.array
 
 @wp.kernel
 def grid_scatter_kernel(g: GridData, cell_of: wp.array(dtype=int), cursor: wp.array(dtype=int), n: int, chunk: int):
+    """Each particle's id into its cell's slots of g.sorted_ids (after the counts' scan into g.cell_start)."""
     tid = wp.tid()
     for i in range(tid * chunk, wp.min(tid * chunk + chunk, n)):
         cell = cell_of[i]

@@ -69,11 +69,13 @@ class Parameter:
     x0: float | None = None
 
     def to_unit(self, v: float) -> float:
+        """``v`` [SI] mapped to [0, 1] over (low, high), linearly or on a log scale."""
         if self.scale == "log":
             return (math.log(v) - math.log(self.low)) / (math.log(self.high) - math.log(self.low))
         return (v - self.low) / (self.high - self.low)
 
     def from_unit(self, u: float) -> float:
+        """The value [SI] at ``u`` in [0, 1] (clipped) over (low, high), linearly or on a log scale."""
         u = min(max(float(u), 0.0), 1.0)
         if self.scale == "log":
             return float(math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low))))
@@ -92,15 +94,18 @@ class Target:
 
     @property
     def label(self) -> str:
+        """The target's name: amplitude, frequency, depth and distance (e.g. A5mm_f11Hz_H300mm_L100mm)."""
         return (f"A{self.amplitude * 1000:g}mm_f{self.frequency:g}Hz_H{round(self.depth * 1000):d}mm"
                 f"_L{round(self.distance * 1000):d}mm")
 
     @property
     def condition(self) -> tuple:
+        """(amplitude [m], frequency [Hz], depth [m]): the run this target is read from."""
         return (self.amplitude, self.frequency, self.depth)
 
     @property
     def weight(self) -> float:
+        """Weight of the target's squared relative error: (measured / uncertainty)^2, or 1 without an uncertainty."""
         u = self.uncertainty
         return (self.measured / u) ** 2 if u == u and u > 0 else 1.0
 
@@ -391,9 +396,11 @@ class TrialLog:
                 self.rows = list(r)
 
     def key(self, values) -> tuple:
+        """The parameter values as the log writes them (repr of floats): rows are matched on these."""
         return tuple(repr(float(v)) for v in values)
 
     def find(self, values):
+        """The logged row of a trial with these parameter values, or None."""
         k = self.key(values)
         for row in self.rows:
             if tuple(row[f"param:{p.key}"] for p in self.cal.parameters) == k:
@@ -401,6 +408,8 @@ class TrialLog:
         return None
 
     def add(self, values, objective, sim, wall, status):
+        """Append a trial (parameters, objective, simulated peaks and their relative errors, wall time, status) to
+        the log and its CSV file."""
         row = {"trial": str(len(self.rows) + 1), "objective": repr(float(objective)), "wall_s": f"{wall:.2f}",
                "status": status}
         row.update({f"param:{p.key}": repr(float(v)) for p, v in zip(self.cal.parameters, values)})
@@ -417,6 +426,7 @@ class TrialLog:
         return row
 
     def best(self):
+        """The row of the lowest objective among the trials that ran ('ok'), or None."""
         ok = [r for r in self.rows if r["status"] == "ok"]
         return min(ok, key=lambda r: float(r["objective"])) if ok else None
 
@@ -430,6 +440,7 @@ class _Budget(Exception):
 
 @dataclass
 class CalibrationResult:
+    """What ``calibrate`` returns: the best parameters, their objective, trial counts and the output folder."""
     best: dict
     """Parameter key -> best value [SI]."""
     objective: float

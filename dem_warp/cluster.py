@@ -152,9 +152,11 @@ class Cluster:
 
     @property
     def workers(self) -> int:
+        """Workers connected to the scheduler now."""
         return len(self.client.scheduler_info()["workers"])
 
     def close(self):
+        """Close the client and, if this Cluster started it, the local cluster."""
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()

@@ -76,6 +76,8 @@ class ProbeChannel:
     kind: str = "probe"
 
     def read(self, face_impulse, moment_impulse, interval, impulse=None):
+        """The probe's pressure on a face normal to x [Pa, compression positive] and its mean stress (xx, yy, zz,
+        xy, xz, yz) [Pa, tension positive], Love-Weber from the moment impulses summed over ``interval`` [s]."""
         sig = moment_impulse[self.index] / (self.volume * interval)  # Love-Weber mean stress, tension positive
         sig = 0.5 * (sig + sig.T)
         st = np.array([sig[0, 0], sig[1, 1], sig[2, 2], sig[0, 1], sig[0, 2], sig[1, 2]])

@@ -30,6 +30,8 @@ def shapes(cfg: SceneConfig) -> dict:
 
 
 def write_geometry(cfg: SceneConfig, folder: Path | None = None) -> Path:
+    """Write the scene's STL files (bin walls, board, sensor) into ``folder`` (default the scene's bin.stl_dir);
+    returns the folder."""
     folder = Path(folder) if folder else cfg.base_dir() / (cfg.bin.stl_dir or f"geometry/{cfg.name}")
     folder.mkdir(parents=True, exist_ok=True)
     for name, (v, t) in shapes(cfg).items():
@@ -38,6 +40,8 @@ def write_geometry(cfg: SceneConfig, folder: Path | None = None) -> Path:
 
 
 def load_shapes(cfg: SceneConfig) -> dict:
+    """The scene's wall meshes by name (vertices [m], triangles): the generated shapes, each replaced by the STL
+    of the same name in bin.stl_dir where there is one, the board by board.stl when given."""
     sh = shapes(cfg)
     if cfg.bin.stl_dir:
         folder = cfg.base_dir() / cfg.bin.stl_dir
@@ -51,6 +55,7 @@ def load_shapes(cfg: SceneConfig) -> dict:
 
 
 def add_materials(b: ModelBuilder, cfg: SceneConfig):
+    """Add the scene's materials and interactions to the builder ``b``."""
     for m in cfg.materials.values():
         b.add_material(m)
     for a, c, it in cfg.interactions:

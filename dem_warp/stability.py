@@ -49,6 +49,7 @@ class Springs:
 
     @staticmethod
     def concat(parts) -> "Springs":
+        """The springs of several Springs (None and empty ones skipped) in one."""
         parts = [p for p in parts if p is not None and len(p.i)]
         if not parts:
             z = np.zeros(0)

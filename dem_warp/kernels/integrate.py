@@ -9,6 +9,7 @@ wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compi
 @wp.kernel
 def advance_time_kernel(time: wp.array(dtype=wp.float64), dt: float, halt: wp.array(dtype=int),
                         steps: wp.array(dtype=int)):
+    """The device clock time[0] [s] += dt and the step counter + 1 (unless the step halted)."""
     if halt[0] != 0:
         return
     time[0] = time[0] + wp.float64(dt)

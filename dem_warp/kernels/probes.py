@@ -25,6 +25,8 @@ def make_probes(centers, radius: float, particle_count: int, device) -> Probes:
 
 @wp.kernel
 def probe_membership_kernel(x: wp.array(dtype=wp.vec3), probes: Probes):
+    """The probe whose sphere holds each particle's centre (-1: none; the last if several) into
+    probes.particle_probe."""
     i = wp.tid()
     found = int(-1)
     r2 = probes.radius * probes.radius

@@ -46,6 +46,8 @@ class BondParams:
 
 
 def make_bond_params(normal_stiffness, shear_stiffness, critical_normal_stress, critical_shear_stress, radius):
+    """BondParams of the parallel bond: stiffnesses k_n, k_t [N/m^3], critical stresses [Pa] and radius [m];
+    its area pi R^2 [m^2] and polar moment pi R^4 / 2 [m^4] from the radius."""
     p = BondParams()
     p.normal_stiffness = float(normal_stiffness)
     p.shear_stiffness = float(shear_stiffness)
