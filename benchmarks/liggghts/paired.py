@@ -15,7 +15,8 @@ interquartile range over the rounds.
     python benchmarks/liggghts/paired.py --lmp /path/to/lmp --bed settled --orders file random morton
 
 bench_bed.py's unbonded bed and benchmarks/liggghts/bed.in's are the same (benchmarks/liggghts/README.md);
-with --bed settled both codes read settled.data, the bed pour.in poured and settled in LIGGGHTS.
+with --bed settled both codes read settled.data, the bed pour.in poured and settled in LIGGGHTS; with --bed
+dw_settled, dw_settled.data, the same cloud settled by dem_warp (make_bed.py --dem-warp), in dem_warp's order.
 """
 from __future__ import annotations
 
@@ -55,8 +56,9 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=9)
     ap.add_argument("--steps", type=int, default=300, help="dem_warp's block (LIGGGHTS: bed.in's 300)")
     ap.add_argument("--warmup", type=int, default=30)
-    ap.add_argument("--bed", choices=["bed", "settled"], default="bed",
-                    help="bed: make_bed.py's lattice (bed.data); settled: pour.in's settled bed (settled.data)")
+    ap.add_argument("--bed", choices=["bed", "settled", "dw_settled"], default="bed",
+                    help="bed: make_bed.py's lattice (bed.data); settled: pour.in's settled bed (settled.data); "
+                         "dw_settled: the same cloud settled by dem_warp (make_bed.py --dem-warp)")
     ap.add_argument("--orders", nargs="+", default=["file"], choices=["file", "random", "morton", "cells", "layers"],
                     help="dem_warp's numberings of the bed (bench_bed.bed_order); the first is the ratios' reference")
     ap.add_argument("--numbering", choices=["given", "cells", "morton", "layers"],
