@@ -14,7 +14,7 @@ configuration.
     python benchmarks/bench_bed.py --bed benchmarks/liggghts/settled.data --paired --threads 2 \
         --numbering given --order file cells morton random    # a settled bed's numberings (BENCHMARKS.md)
 
-Every bed goes through ModelBuilder.finalize, which numbers it (Morton by default) whatever --order gave:
+Every bed goes through ModelBuilder.finalize, which numbers it (along its cells by default) whatever --order gave:
 --numbering given keeps --order's numbering as the solver's rows.
 """
 from __future__ import annotations

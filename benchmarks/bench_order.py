@@ -5,7 +5,8 @@ numbering.
     python benchmarks/bench_order.py --bed prepared/soil-vibration-study-depth300mm-settled-KEY.nc \
         --scene scenes/study.toml --steps 20 --threads 1 2
 
-The bed: a settled stage (x, radius) or a 0-moment state of a scene.  Each row: a fresh model at rest
+The bed: a settled stage (x, radius) or a 0-moment state of a scene, or an ``.npz`` holding ``x`` (m, (n, 3))
+and ``radius`` (m, (n,)) -- what ``gpu_session.sh fetchbed`` brings back from a card.  Each row: a fresh model at rest
 (board still), the bonds of the scene formed, ``--warmup`` steps and one untimed block, then ``--steps`` timed
 (median of ``--repeat`` blocks; bench_bed.time_blocks).  Prints a table of particle-steps/s.
 """
@@ -64,7 +65,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     wp.init()
     cfg = load_scene(a.scene)
-    arrays, _ = checkpoint.load(a.bed)
+    arrays = dict(np.load(a.bed)) if a.bed.endswith(".npz") else checkpoint.load(a.bed)[0]
     x = np.asarray(arrays["x"], np.float64)
     r = np.asarray(arrays["radius"], np.float64)
     print(f"bed {a.bed}: {len(x)} particles; device {a.device}; {a.steps} steps a block, median of {a.repeat}")

@@ -167,11 +167,13 @@ case "${1:-all}" in
              | sed "s/^/$side  /" | tee -a "$OUT/ab_run.txt"
          done
        fi ;;
-  fetchbed)  # the study's settled stage (0.5 M particles) prepared on the card and sent back in 15 MB parts, for the
-             # CPU's benchmarks (bench_order.py): cat $OUT/bed.xz.* | xz -dc > prepared/NAME
+  fetchbed)  # the study's settled stage (0.5 M particles) prepared on the card; what bench_order.py reads of it
+             # (x, radius: 16 MB) sent back as an xz'd npz in 15 MB parts: cat $OUT/bed.npz.xz.* | xz -dc > bed.npz
        timeout 200 python3 -m dem_warp.cli prepare scenes/study.toml --device cuda:0 --no-progress 2>&1 | filt | tail -3
        f=$(ls prepared/soil-vibration-study-depth300mm-settled-*.nc | head -1); echo "$f" > "$OUT/bed_name.txt"
-       xz -T0 -3 -c "$f" | split -b 15M -d - "$OUT/bed.xz."; ls -la "$OUT" ;;
+       python3 -c "import sys, numpy as np; from dem_warp import checkpoint; a = checkpoint.load(sys.argv[1])[0]; \
+np.savez('/tmp/bed.npz', x=a['x'], radius=a['radius']); print(len(a['x']), 'particles')" "$f"
+       xz -T0 -6 -c /tmp/bed.npz | split -b 15M -d - "$OUT/bed.npz.xz."; ls -la "$OUT" ;;
   runprofile)  # where a full-scale run's time goes (benchmarks/profile_run.py): the study's level-0 run, 0.2 s of
                # vibration ($RP_SET), its 0-moment state prepared first; then the 1 M bench's kernels beside it
        timeout "${RP_T:-420}" python3 benchmarks/profile_run.py scenes/study.toml --device cuda:0 \

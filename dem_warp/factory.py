@@ -9,7 +9,7 @@ soil depth; every run of that depth starts from it.  Steps:
    velocities (0.01 m/s, plus ``prepare.fill_speed`` sideways so the bed forgets its lattice), until the rms
    speed falls below ``velocity_threshold`` or ``settle_time`` has passed;
 3. strike off every particle whose top lies above the fill height;
-   renumber the rest along a curve through their cells (``prepare.order``, default "morton",
+   renumber the rest along a curve through their cells (``prepare.order``, default "cells",
    broadphase.spatial_order), so that neighbours lie close in memory;
 4. relax for ``relax_time`` at the run's dt, then form bonds between all
    pairs within the contact radius, clear all motion (the "0-moment") and

@@ -13,7 +13,7 @@ neighbour list is dem_warp.contacts (Contacts), the bonds dem_warp.bonds (Bonds)
 Everything is SI.  Warp arrays live on ``model.device``.
 
 The particle numbering: ``finalize`` renumbers the particles so that neighbours lie close in memory (its
-``order``, default "morton": broadphase.spatial_order, as prepare.order numbers a scene's beds), because the
+``order``, default "cells": broadphase.spatial_order, as prepare.order numbers a scene's beds), because the
 step runs up to 2.6x slower on a bed numbered at random (BENCHMARKS.md, 'The peer's settled bed, its
 numberings, and the solver numbering a bed itself').  The solver's arrays -- State's
 fields, Model's per-particle arrays, the neighbour list, the bonds -- are in that numbering: row k is the
@@ -37,7 +37,7 @@ from .laws.normal import PairParams
 from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
 
 MOTIONS = {"fixed": 0, "sine": 1, "velocity": 2, "free": 3}
-PARTICLE_ORDERS = ("morton", "cells", "layers", "given")
+PARTICLE_ORDERS = ("cells", "morton", "layers", "given")
 """ModelBuilder.finalize's numberings (particle_numbering)."""
 
 
@@ -187,9 +187,12 @@ class ModelBuilder:
         self.walls.append(wall)
         return len(self.walls) - 1
 
-    def finalize(self, device=None, order: str = "morton") -> "Model":
-        """The Model on ``device``, its particles renumbered as ``order`` says (particle_numbering: "morton",
-        the default, "cells", "layers" (broadphase.spatial_order), or "given" to keep the ids add_particles returned as the solver's rows);
+    def finalize(self, device=None, order: str = "cells") -> "Model":
+        """The Model on ``device``, its particles renumbered as ``order`` says (particle_numbering: "cells",
+        the default -- the cells row by row, the longest axis slowest, so that the threaded CPU step's slabs are
+        index ranges; the fastest on the CPU at 25 k-500 k and level with the others on CUDA (BENCHMARKS.md,
+        'Particle numbering') --, "morton", "layers" (broadphase.spatial_order), or "given" to keep the ids
+        add_particles returned as the solver's rows);
         Model.particle_id maps the solver's rows back to those ids."""
         return Model(self, device, order=order)
 

@@ -186,11 +186,12 @@ class PrepareConfig:
     """Layer thickness of the compaction [m] (the bench: 50 mm)."""
     compaction_speed: float = q("m/s", 0.05)
     """Speed of the plate towards the layer while pressing [m/s]."""
-    order: str = "morton"
-    """How the 0-moment state numbers its particles: "morton", in the order of their cells (2 R_max) along a
-    Z-order curve (broadphase.spatial_order), so that neighbours lie close in memory -- the settled bed is
-    renumbered before the relaxation and the bonding; "cells", the cells row by row, the longest axis
-    slowest; "fill", the order they were filled in (the earlier preparation).  Changes only the numbering
+    order: str = "cells"
+    """How the 0-moment state numbers its particles: "cells", the default, by their cells (2 R_max) row by row,
+    the longest axis slowest (broadphase.spatial_order), so that neighbours lie close in memory and the threaded
+    CPU step's slabs are index ranges -- the settled bed is renumbered before the relaxation and the bonding;
+    "morton", the cells along a Z-order curve (the default before 2026-12-24); "layers", the layers across
+    the longest axis, each along a 2-D Z-order curve; "fill", the order they were filled in.  Changes only the numbering
     and, through the order of float sums, the last bits of the relaxation (docs/scene.md)."""
     save_interval: float = q("s", 600.0)
     """Wall time between saves of an unfinished settle (prepared/...-settling-KEY.nc; also saved on Ctrl-C or
@@ -768,8 +769,8 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     check_range("prepare.velocity_threshold", pp.velocity_threshold, 0.0, lo_open=True)
     check_range("prepare.fill_speed", pp.fill_speed, 0.0)
     check_range("prepare.save_interval", pp.save_interval, 0.0)
-    if pp.order not in ("morton", "cells", "fill"):
-        raise ConfigError("prepare.order", pp.order, "one of 'morton', 'cells', 'fill'")
+    if pp.order not in ("cells", "morton", "layers", "fill"):
+        raise ConfigError("prepare.order", pp.order, "one of 'cells', 'morton', 'layers', 'fill'")
     if c.output.snapshot_cycle >= 0:
         ncyc = t.duration * bd.frequency
         if c.output.snapshot_cycle + 1 > ncyc:

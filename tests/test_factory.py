@@ -297,30 +297,34 @@ def test_sigterm_ends_the_settles_block_and_saves(tmp_path, monkeypatch):
 
 
 def test_prepare_numbers_the_bed_along_its_cells(tmp_path):
-    """prepare.order = "morton" renumbers the struck-off bed (broadphase.spatial_order) before the relaxation and
-    the bonding: the 0-moment positions are the settled stage's in that order, moved only by the relaxation
-    (far less than a radius), and "fill" keeps the stage's own order.  Same particles, same bonds up to the
-    numbering (the relaxation's float sums run in another order: the last bits may differ)."""
+    """prepare.order = "cells" (the default) or "morton" renumbers the struck-off bed (broadphase.spatial_order)
+    before the relaxation and the bonding: the 0-moment positions are the settled stage's in that order, moved
+    only by the relaxation (far less than a radius), and "fill" keeps the stage's own order.  Same particles,
+    same bonds up to the numbering (the relaxation's float sums run in another order: the last bits may
+    differ).  (This small bed's fill lattice is already in cell order; Morton's is another.)"""
     from dem_warp.broadphase import spatial_order
     from dem_warp.factory import settled_path
     beds = {}
-    for order in ("fill", "morton"):
+    assert tiny(tmp_path, []).prepare.order == "cells"
+    for order in ("fill", "cells", "morton"):
         cfg = tiny(tmp_path, [f"prepare.order={order}"])
         prepare(cfg, "cpu", progress=False, log=lambda m: None)
         beds[order] = checkpoint.load(prepared_path(cfg))
-    assert tiny(tmp_path, ["prepare.order=fill"]).settle_key() == cfg.settle_key()  # one settled stage for both
+    assert tiny(tmp_path, ["prepare.order=fill"]).settle_key() == cfg.settle_key()  # one settled stage for all
     stage, _ = checkpoint.load(settled_path(cfg))
     xs, rs = np.asarray(stage["x"], float), np.asarray(stage["radius"], float)
-    perm = spatial_order(xs, 2.0 * rs.max(), "morton")
-    assert not np.array_equal(perm, np.arange(len(perm)))
+    perms = {o: spatial_order(xs, 2.0 * rs.max(), o) for o in ("cells", "morton")}
+    assert not np.array_equal(perms["morton"], np.arange(len(xs)))
     r = cfg.soil.radius
-    for order, p in (("fill", np.arange(len(xs))), ("morton", perm)):
+    for order, p in (("fill", np.arange(len(xs))), *perms.items()):
         x = np.asarray(beds[order][0]["x"], float)
         assert len(x) == len(xs)
         assert np.abs(x - xs[p]).max() < 0.2 * r, order  # each particle where the stage put it, renumbered
-    attf, attm = beds["fill"][1], beds["morton"][1]
-    assert abs(attf["bond_count"] - attm["bond_count"]) <= 0.01 * attf["bond_count"]
-    assert abs(attf["packing_fraction"] - attm["packing_fraction"]) < 1e-3
+    attf = beds["fill"][1]
+    for order in perms:
+        att = beds[order][1]
+        assert abs(attf["bond_count"] - att["bond_count"]) <= 0.01 * attf["bond_count"]
+        assert abs(attf["packing_fraction"] - att["packing_fraction"]) < 1e-3
     with pytest.raises(ConfigError, match="prepare.order"):
         tiny(tmp_path, ["prepare.order=hilbert"])
 

@@ -12,8 +12,8 @@ so the lattice and the settled bed share box.in and the wall planes.  ``--dem-wa
 dem_warp instead, as its factory fills a scene (dem_warp.factory: start velocities N(0, 0.01 m/s) plus
 N(0, fill_speed) sideways, so that the bed forgets its lattice -- without them the jittered columns land on
 each other and stand), with bench_bed.py's laws, dt and box, pour.in's 30 000 steps on two threads and on
-until the rms speed is below 5 mm/s (the factory's criterion), and writes the settled bed in the solver's rows (ModelBuilder.finalize's Morton numbering: the order a bed dem_warp settled
-has), the peer's bed's counterpart settled by this code (issue 39).
+until the rms speed is below 5 mm/s (the factory's criterion), and writes the settled bed in the solver's rows (ModelBuilder.finalize's default numbering, along the cells: the order a bed
+dem_warp settled has; the committed dw_settled.data was written in Morton's, the default until 2026-12-24), the peer's bed's counterpart settled by this code (issue 39).
 """
 import argparse
 from pathlib import Path
