@@ -4,8 +4,12 @@ against the same kernels over the particles in index order (one segment: a diagn
 only, not a schedule threads could share), beside the serial step; paired rounds in one process.
 
     python benchmarks/slab_order.py --bed benchmarks/liggghts/settled.data --steps 20 --rounds 3
+    python benchmarks/slab_order.py --bed prepared/soil-vibration-study-depth300mm-settled-KEY.nc \
+        --scene scenes/study.toml --steps 10                   # a scene's settled stage, its bonds formed
 
-The bed: a LIGGGHTS data file (make_bed.py, pour.in), numbered along its cells (finalize's default).
+The bed: a LIGGGHTS data file (make_bed.py, pour.in; unbonded, bench_bed.py's laws) or, with --scene, a
+settled stage or 0-moment state of that scene (x, radius; the scene's bonds formed afresh, as bench_order.py),
+numbered along its cells (finalize's default).
 Prints particle-steps/s per round and the median of each.
 """
 from __future__ import annotations
@@ -20,27 +24,60 @@ import bench_bed
 from dem_warp import slabs
 
 
+def scene_bed(path, scene, threads):
+    """(model, state, solver, contacts, bonds) of a scene's state file: bench_order.py's build, at rest."""
+    from dem_warp import checkpoint
+    from dem_warp.bonds import Bonds
+    from dem_warp.factory import build_model
+    from dem_warp.scene import load_scene
+    from dem_warp.scenebuild import scene_bond_params
+    from dem_warp.solver import Solver
+    cfg = load_scene(scene)
+    arrays = dict(np.load(path)) if str(path).endswith(".npz") else checkpoint.load(path)[0]
+    x, r = np.asarray(arrays["x"], np.float64), np.asarray(arrays["radius"], np.float64)
+    from dem_warp.model import particle_numbering
+    order = particle_numbering(x, r, "cells")
+    model = build_model(cfg, x[order], r[order], "cpu")
+    solver = Solver(model, dt=cfg.dt, threads=threads)
+    state = model.state()
+    contacts = solver.contacts(state)
+    bonds, params = None, scene_bond_params(cfg)
+    if params is not None:
+        solver.rebuild(state, contacts)
+        bonds = Bonds.form(model, state, contacts, params,
+                           contact_radius=cfg.soil.bonds.contact_radius_factor * model.radius_np,
+                           materials=[model.material_table.id(cfg.soil.material)])
+    return model, state, solver, contacts, bonds
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bed", required=True)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--scene", help="the scene of a dem_warp state given as --bed (bench_order.py's build)")
     a = ap.parse_args(argv)
     colour_schedule, mode = slabs.schedule, {"order": "colour"}
 
     def schedule(slab, bond_pairs, threads, rows=None):
         s = colour_schedule(slab, bond_pairs, threads, rows)
-        if mode["order"] == "index":  # one thread: every particle in one EVEN segment, in index order
-            n = len(slab)
+        if mode["order"] == "index":  # one thread: every particle and bond in one EVEN segment, in index order
+            n, nb = len(slab), (0 if bond_pairs is None else len(bond_pairs))
             s.particles = np.arange(n, dtype=np.int32)
-            s.segments = [[((0, n), (0, 0)), ((n, n), (0, 0)), ((n, n), (0, 0))]]
+            s.bonds = np.arange(max(nb, 1), dtype=np.int32)[:nb] if nb else s.bonds
+            s.segments = [[((0, n), (0, nb)), ((n, n), (nb, nb)), ((n, n), (nb, nb))]]
+            s.far = (nb, nb)
         return s
     slabs.schedule = schedule
     wp.init()
-    bed = bench_bed.read_liggghts_data(a.bed)
-    n = len(bed[0])
-    slab = bench_bed.build(n, "cpu", False, None, None, 1, "file", bed)
-    serial = bench_bed.build(n, "cpu", False, None, None, None, "file", bed)
+    if a.scene:
+        slab, serial = scene_bed(a.bed, a.scene, 1), scene_bed(a.bed, a.scene, None)
+        n = slab[0].particle_count
+    else:
+        bed = bench_bed.read_liggghts_data(a.bed)
+        n = len(bed[0])
+        slab = bench_bed.build(n, "cpu", False, None, None, 1, "file", bed)
+        serial = bench_bed.build(n, "cpu", False, None, None, None, "file", bed)
     for model, state, solver, contacts, bl in (slab, serial):
         solver.advance(state, contacts, bl, 5)
     rate = {"slab, colour order": [], "slab, index order": [], "serial step": []}

@@ -17,6 +17,12 @@ and work(s) -- the even one first, each in its slab's fixed order: the sums
 (and so every bit of the result) do not depend on which thread runs a slab or
 when.
 
+The colours are of blocks of ``block`` consecutive slabs (block_size: up to 8, a function of the slab
+count alone, so the bits still do not depend on the thread count), and a block's work is its rows in index
+order: with "slab" read as "block" below, nothing else changes.  A block's work reads and writes mostly its
+own particles, so the even blocks' pass and the odd blocks' pass each touch little of the other's memory
+(one slab a block: every even slab's work reads the next odd slab, and the bed's memory is read twice a step).
+
 Each thread takes one contiguous run of slabs, the runs balanced by their work
 (particles, pairs, bonds, integration); it runs, in one go,
 
@@ -56,6 +62,19 @@ import numpy as np
 EVEN, INNER, BOUNDARY = 0, 1, 2
 """The segments of a thread's run, in the order it runs them (then its integration)."""
 
+BLOCK_MAX = 8
+"""At most this many slabs a block (block_size)."""
+MIN_BLOCKS = 16
+"""At least this many blocks where the slabs allow (block_size): room for threads to share the bed."""
+
+
+def block_size(n_slabs: int) -> int:
+    """Slabs a block for a bed of ``n_slabs`` slabs: max(1, min(BLOCK_MAX, n_slabs // MIN_BLOCKS)) -- 1 up to
+    31 slabs, 6 for the full-scale study bed's 103.  On that bed (one and two threads, paired; BENCHMARKS.md
+    'Blocks of slabs') blocks of 4-8 ran 1.12-1.19x blocks of 1."""
+    return max(1, min(BLOCK_MAX, int(n_slabs) // MIN_BLOCKS))
+
+
 INTEGRATE_WEIGHT = 0.4
 """Work of integrating one particle, in the balance's units (one unit: a particle's or a pair's force work):
 measured on the bench bed (this project's 2-core CPU, 2026-12-18), 0.033 us a particle integrated against
@@ -77,13 +96,13 @@ class Schedule:
     waits: list
     """waits[thread]: the threads whose EVEN segment must end before that thread's BOUNDARY segment starts."""
     owner: np.ndarray
-    """The thread of each slab, shape [slab_count] (non-decreasing: contiguous runs)."""
+    """The thread of each block, shape [blocks] (non-decreasing: contiguous runs)."""
     far: tuple
     """(b_lo, b_hi): the far bonds (ends more than one slab apart), run alone after every thread."""
     slab_count: int
     """Slabs in use (rows of the walls' and probes' sums) [-]."""
     by_slab: np.ndarray
-    """Particle indices in slab order (each slab's in index order), shape [N]."""
+    """Particle indices in block order (each block's in index order), shape [N]."""
     integrate: list
     """integrate[thread] = (lo, hi): the slice of ``by_slab`` that thread integrates at the end of its run
     (contiguous, in thread order, covering every particle; see the module's docstring)."""
@@ -91,15 +110,24 @@ class Schedule:
     """zero[thread] = (lo, hi): the slice of ``by_slab`` whose force sums that thread zeroes at the start of its
     run -- slab u's by the thread of the even one of u - 1, u, whose work adds to u first (contiguous, in
     thread order, covering every particle)."""
+    block: int = 1
+    """Slabs a block (block_size): the colours, runs, owner, zeroing and integration are of blocks."""
 
 
-def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows: np.ndarray | None = None) -> Schedule:
+def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows: np.ndarray | None = None,
+             block: int | None = None) -> Schedule:
     """The schedule for particle slabs ``slab`` (int [N], from 0), bonds ``bond_pairs`` (int [B, 2]) and
     ``threads`` threads: each thread takes a contiguous run of slabs, the runs cut where the running work is
     nearest t / threads of the whole -- a slab's work its particles plus bonds plus, given ``rows`` (int [N]:
     the pairs in each particle's row of the list), pairs, plus INTEGRATE_WEIGHT a particle.  Which thread takes
-    which slab changes no bit of the result, only the balance."""
+    which slab changes no bit of the result, only the balance.  ``block``: slabs a block (default
+    block_size(slabs)); the blocks are what the schedule colours, each block's work in index order."""
     slab = np.asarray(slab, np.int64)
+    n_slabs = int(slab.max()) + 1 if len(slab) else 1
+    block = block_size(n_slabs) if block is None else int(block)
+    if block < 1:
+        raise ValueError(f"slabs.schedule: block = {block}; a block holds 1 slab or more")
+    slab = slab // block  # from here on a "slab" is a block
     n = len(slab)
     n_slab = int(slab.max()) + 1 if n else 1
     threads = int(threads)
@@ -164,8 +192,8 @@ def schedule(slab: np.ndarray, bond_pairs: np.ndarray | None, threads: int, rows
     empty = [np.zeros(0, np.int64)]
     bonds = np.concatenate(bparts + [far] + empty).astype(np.int32)
     particles = np.concatenate(parts + empty).astype(np.int32)
-    return Schedule(particles, bonds, segments, waits, owner, (b_at, b_at + len(far)), n_slab,
-                    porder.astype(np.int32), integrate, zero)
+    return Schedule(particles, bonds, segments, waits, owner, (b_at, b_at + len(far)), n_slabs,
+                    porder.astype(np.int32), integrate, zero, block)
 
 
 def writes(s: Schedule, pairs: np.ndarray, bond_pairs: np.ndarray | None) -> list:

@@ -76,6 +76,22 @@ def test_any_thread_count_gives_the_same_bits():
             np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
 
 
+def test_blocks_of_slabs_give_the_same_bits_on_any_thread_count(monkeypatch):
+    """Slabs in blocks of two (slabs.block_size made to give 2 on this small bed): threads = 1, 2 and 3 agree
+    bit for bit over 300 steps, as in blocks of one; the blocks change the order of additions (each block's
+    rows in index order), so their bits are not those of blocks of one."""
+    from dem_warp import slabs
+    assert slabs.block_size(31) == 1 and slabs.block_size(103) == 6 and slabs.block_size(1000) == slabs.BLOCK_MAX
+    one = scene(1)
+    monkeypatch.setattr(slabs, "block_size", lambda n_slabs: 2)
+    ref = scene(1)
+    for threads in (2, 3):
+        out = scene(threads)
+        for k in ref:
+            np.testing.assert_array_equal(np.asarray(out[k]), np.asarray(ref[k]), err_msg=f"{k}, threads={threads}")
+    assert not np.array_equal(ref["v"], one["v"])  # the blocks took effect
+
+
 def test_slab_step_with_a_far_bond_gives_the_same_bits_on_any_thread_count():
     """A bond whose ends lie many slabs apart runs alone after the threads' runs, so the slab step then
     integrates in a stage of its own (by index ranges) instead of at the end of each run: 1, 2 and 3 threads agree to
@@ -93,15 +109,18 @@ def test_slab_integration_follows_completed_slabs():
     thread order, covering every particle once; every slab u that thread t integrates is complete when t's run
     ends and read by nobody after: the odd one of u - 1, u (u = 0: slab 1) is t's own, and the even one beside
     it is t's or belongs to a thread t waits for; and t zeroes the slabs the even work of its own adds to
-    first.  Random beds of 1 to 30 slabs on 1 to 5 threads, weighted by
-    random rows."""
+    first.  Random beds of 1 to 30 slabs in blocks of 1 to 3 (the schedule's units), on 1 to 5 threads,
+    weighted by random rows."""
     from dem_warp.slabs import schedule
     rng = np.random.default_rng(11)
     for _ in range(200):
         n_slab, threads = int(rng.integers(1, 31)), int(rng.integers(1, 6))
         slab = rng.integers(0, n_slab, int(rng.integers(n_slab, 40 * n_slab)))
         slab[:n_slab] = np.arange(n_slab)  # every slab in use
-        s = schedule(slab, None, threads, rng.integers(0, 9, len(slab)))
+        blk = int(rng.integers(1, 4))
+        s = schedule(slab, None, threads, rng.integers(0, 9, len(slab)), block=blk)
+        slab = slab // blk  # the schedule's units are blocks of blk slabs
+        n_slab = int(slab.max()) + 1
         for ranges in (s.integrate, s.zero):  # contiguous, in thread order, every particle once
             assert ranges[0][0] == 0 and ranges[-1][1] == len(slab)
             assert all(a[1] == b[0] for a, b in zip(ranges, ranges[1:]))
@@ -199,8 +218,9 @@ def _races(s, entries, bond_pairs):
 def test_slab_schedule_never_lets_two_threads_write_one_particle():
     """The slab schedule (dem_warp.slabs): two segments of different threads that may run at once never touch
     one particle -- forces written by both, or a particle one thread integrates (moves) while the other reads
-    or writes it -- for 1 to 4 threads; every particle and bond is scheduled once.  The check itself fails for
-    a schedule made with slabs narrower than the search radius (pairs then span three slabs)."""
+    or writes it -- for 1 to 4 threads in blocks of one slab, 1 to 2 in blocks of two and three; every
+    particle and bond is scheduled once.  The check itself fails for a schedule made with slabs narrower than
+    the search radius (pairs then span three slabs) in blocks of one."""
     from dem_warp.slabs import schedule
     model, state, solver, c, bonds = _slab_bed(2)
     cnt, idx, _ = c.numpy_lists()
@@ -208,17 +228,18 @@ def test_slab_schedule_never_lets_two_threads_write_one_particle():
     assert len(entries) > 100 and bonds.count > 100
     slab = c.slab.numpy()
     assert slab.max() >= 7 and c.slab_axis == 0  # the 20-particle axis, numbered x-major: coherent
-    for threads in (1, 2, 3, 4):
-        s = schedule(slab, bonds.pairs, threads)
-        assert sorted(s.particles) == list(range(model.particle_count))
-        assert sorted(s.bonds) == list(range(bonds.count))
-        assert _races(s, entries, bonds.pairs) == [], threads
-        assert threads == 1 or any(s.waits)  # the runs do meet
+    for block, counts in ((1, (1, 2, 3, 4)), (2, (1, 2)), (3, (1, 2))):
+        for threads in counts:
+            s = schedule(slab, bonds.pairs, threads, block=block)
+            assert sorted(s.particles) == list(range(model.particle_count))
+            assert sorted(s.bonds) == list(range(bonds.count))
+            assert _races(s, entries, bonds.pairs) == [], (block, threads)
+            assert threads == 1 or any(s.waits)  # the runs do meet
     narrow = np.floor(state.x.numpy()[:, 0] / (0.5 * c.slab_width)).astype(int)  # half-width slabs
     lower = (narrow[entries[:, 0]] < narrow[entries[:, 1]]) | ((narrow[entries[:, 0]] == narrow[entries[:, 1]])
                                                                & (entries[:, 0] < entries[:, 1]))
     oriented = np.where(lower[:, None], entries, entries[:, ::-1])  # the rows the narrow slabs would use
-    assert _races(schedule(narrow, bonds.pairs, 3), oriented, bonds.pairs)  # what the check catches
+    assert _races(schedule(narrow, bonds.pairs, 3, block=1), oriented, bonds.pairs)  # what the check catches
 
 
 def test_slab_schedule_balances_the_pairs_in_the_rows_when_given():
