@@ -1,7 +1,8 @@
-"""What the slab step's order costs on one thread (issue 39): the slab step (Solver(threads=1)) in its colour
-order (dem_warp.slabs: even slabs, then odd ones -- the order that fixes the bits across thread counts)
-against the same kernels over the particles in index order (one segment: a diagnostic, valid on one thread
-only, not a schedule threads could share), beside the serial step; paired rounds in one process.
+"""What the slab step's order costs on one thread (issue 39): the slab step (Solver(threads=1)) in the colour
+order of single slabs (dem_warp.slabs with block=1: even slabs, then odd ones -- an order that fixes the bits
+across thread counts), in its default blocks of slabs (slabs.block_size), and over the particles in index
+order (one segment: a diagnostic, valid on one thread only, not a schedule threads could share), beside the
+serial step; paired rounds in one process.
 
     python benchmarks/slab_order.py --bed benchmarks/liggghts/settled.data --steps 20 --rounds 3
     python benchmarks/slab_order.py --bed prepared/soil-vibration-study-depth300mm-settled-KEY.nc \
@@ -60,11 +61,11 @@ def main(argv=None):
     colour_schedule, mode = slabs.schedule, {"order": "colour"}
 
     def schedule(slab, bond_pairs, threads, rows=None):
-        s = colour_schedule(slab, bond_pairs, threads, rows)
+        s = colour_schedule(slab, bond_pairs, threads, rows, block=None if mode["order"] == "blocks" else 1)
         if mode["order"] == "index":  # one thread: every particle and bond in one EVEN segment, in index order
             n, nb = len(slab), (0 if bond_pairs is None else len(bond_pairs))
             s.particles = np.arange(n, dtype=np.int32)
-            s.bonds = np.arange(max(nb, 1), dtype=np.int32)[:nb] if nb else s.bonds
+            s.bonds = np.arange(nb, dtype=np.int32) if nb else s.bonds
             s.segments = [[((0, n), (0, nb)), ((n, n), (nb, nb)), ((n, n), (nb, nb))]]
             s.far = (nb, nb)
         return s
@@ -80,7 +81,7 @@ def main(argv=None):
         serial = bench_bed.build(n, "cpu", False, None, None, None, "file", bed)
     for model, state, solver, contacts, bl in (slab, serial):
         solver.advance(state, contacts, bl, 5)
-    rate = {"slab, colour order": [], "slab, index order": [], "serial step": []}
+    rate = {"slab, colour order": [], "slab, blocks order": [], "slab, index order": [], "serial step": []}
     for r in range(a.rounds):
         for label in rate:
             model, state, solver, contacts, bl = serial if label == "serial step" else slab

@@ -98,7 +98,7 @@ class Schedule:
     owner: np.ndarray
     """The thread of each block, shape [blocks] (non-decreasing: contiguous runs)."""
     far: tuple
-    """(b_lo, b_hi): the far bonds (ends more than one slab apart), run alone after every thread."""
+    """(b_lo, b_hi): the far bonds (ends more than one block apart), run alone after every thread."""
     slab_count: int
     """Slabs in use (rows of the walls' and probes' sums) [-]."""
     by_slab: np.ndarray
