@@ -2,7 +2,8 @@
 order of single slabs (dem_warp.slabs with block=1: even slabs, then odd ones -- an order that fixes the bits
 across thread counts), in its default blocks of slabs (slabs.block_size), and over the particles in index
 order (one segment: a diagnostic, valid on one thread only, not a schedule threads could share), beside the
-serial step; paired rounds in one process.
+serial step; paired rounds in one process.  ``--blocks 3 6 12`` times those block sizes too, ``--threads 2``
+the slab step on two threads (no index order then).
 
     python benchmarks/slab_order.py --bed benchmarks/liggghts/settled.data --steps 20 --rounds 3
     python benchmarks/slab_order.py --bed prepared/soil-vibration-study-depth300mm-settled-KEY.nc \
@@ -57,11 +58,14 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--scene", help="the scene of a dem_warp state given as --bed (bench_order.py's build)")
+    ap.add_argument("--blocks", type=int, nargs="*", default=[],
+                    help="more block sizes to time (slabs a block; e.g. 3 6 12), beside blocks of 1 and the default")
+    ap.add_argument("--threads", type=int, default=1, help="the slab step's threads (the index order: 1 only)")
     a = ap.parse_args(argv)
-    colour_schedule, mode = slabs.schedule, {"order": "colour"}
+    colour_schedule, mode = slabs.schedule, {"order": "colour", "block": 1}
 
     def schedule(slab, bond_pairs, threads, rows=None):
-        s = colour_schedule(slab, bond_pairs, threads, rows, block=None if mode["order"] == "blocks" else 1)
+        s = colour_schedule(slab, bond_pairs, threads, rows, block=mode["block"])
         if mode["order"] == "index":  # one thread: every particle and bond in one EVEN segment, in index order
             n, nb = len(slab), (0 if bond_pairs is None else len(bond_pairs))
             s.particles = np.arange(n, dtype=np.int32)
@@ -72,21 +76,25 @@ def main(argv=None):
     slabs.schedule = schedule
     wp.init()
     if a.scene:
-        slab, serial = scene_bed(a.bed, a.scene, 1), scene_bed(a.bed, a.scene, None)
+        slab, serial = scene_bed(a.bed, a.scene, a.threads), scene_bed(a.bed, a.scene, None)
         n = slab[0].particle_count
     else:
         bed = bench_bed.read_liggghts_data(a.bed)
         n = len(bed[0])
-        slab = bench_bed.build(n, "cpu", False, None, None, 1, "file", bed)
+        slab = bench_bed.build(n, "cpu", False, None, None, a.threads, "file", bed)
         serial = bench_bed.build(n, "cpu", False, None, None, None, "file", bed)
     for model, state, solver, contacts, bl in (slab, serial):
         solver.advance(state, contacts, bl, 5)
-    rate = {"slab, colour order": [], "slab, blocks order": [], "slab, index order": [], "serial step": []}
+    labels = {"slab, colour order": ("colour", 1), "slab, blocks order": ("blocks", None)}
+    labels.update({f"slab, blocks of {b}": ("blocks", b) for b in a.blocks})
+    if a.threads == 1:
+        labels["slab, index order"] = ("index", 1)
+    rate = {k: [] for k in list(labels) + ["serial step"]}
     for r in range(a.rounds):
         for label in rate:
             model, state, solver, contacts, bl = serial if label == "serial step" else slab
             if label != "serial step":
-                mode["order"] = label.split(", ")[1].split()[0]
+                mode["order"], mode["block"] = labels[label]
                 solver.slab_step._key = solver.slab_step._plan = None  # the schedule made again in this order
                 solver.advance(state, contacts, bl, 1)
             t0 = time.perf_counter()
@@ -94,7 +102,7 @@ def main(argv=None):
             wp.synchronize_device("cpu")
             rate[label].append(n * a.steps / (time.perf_counter() - t0))
         print(f"# round {r + 1}: " + "  ".join(f"{k} {v[-1]:.3e}" for k, v in rate.items()), flush=True)
-    print(f"# {a.bed}: {n} particles, one thread, {a.rounds} rounds of {a.steps} steps; particle-steps/s, median")
+    print(f"# {a.bed}: {n} particles, the slab step on {a.threads} thread(s), {a.rounds} rounds of {a.steps} steps; particle-steps/s, median")
     for label, v in rate.items():
         print(f"{label:<22} {np.median(v):.3e}  (x{np.median(np.array(v) / np.array(rate['slab, colour order'])):.2f} the colour order)")
 

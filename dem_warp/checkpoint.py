@@ -272,7 +272,7 @@ def restore_contacts(solver: Solver, arrays: dict) -> Contacts:
         arrays = convert_layout(arrays, solver.half, slab)
     cap = int(np.asarray(arrays["nbr_capacity"])[0])
     c = Contacts(m, float(np.asarray(arrays["skin"])[0]), capacity=cap, half=solver.half, slot_major=solver.slot_major,
-                 chunk=solver.chunk)
+                 chunk=solver.chunk, compact=solver.compact)
     if slab is not None:
         c.set_slabs(np.asarray(arrays["x_ref"], np.float32).reshape(-1, 3))
     c.load_lists(arrays["nbr_count"], np.asarray(arrays["nbr_index"]).reshape(-1, cap),

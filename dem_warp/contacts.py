@@ -58,10 +58,12 @@ def slabs(x: np.ndarray, width: float, min_slabs: int = 8) -> tuple[np.ndarray, 
     return sl, a
 
 
-def _empty_list(n, capacity, device, slot_major=False):
+def _empty_list(n, capacity, device, slot_major=False, compact=False):
     nl = K.NeighborList()
     nl.capacity = int(capacity)
     nl.stride_i, nl.stride_k = (1, int(n)) if slot_major else (int(capacity), 1)
+    nl.compact = int(bool(compact))
+    nl.start = wp.zeros(n + 1 if compact else 1, dtype=int, device=device)
     nl.count = wp.zeros(n, dtype=int, device=device)
     nl.index = wp.zeros(n * capacity, dtype=int, device=device)
     nl.shear = wp.zeros(n * capacity, dtype=wp.vec3, device=device)
@@ -72,11 +74,19 @@ class Contacts:
     """Neighbour list with skin, per-contact tangential history, wall history."""
 
     def __init__(self, model: Model, skin: float, capacity: int = 16, grid_dims=None, wall_skin=None, *,
-                 half: int = 0, slot_major: bool = False, chunk: int | None = None):
+                 half: int = 0, slot_major: bool = False, chunk: int | None = None, compact: bool | None = None):
         d = model.device
         n = model.particle_count
         self.model = model
         self._n, self._device = n, d
+        self.compact = bool(d.is_cpu and not slot_major) if compact is None else bool(compact)
+        """The list compact (each particle's used slots after the previous one's; default on the CPU with
+        particle-major slots) or padded (K slots a particle).  The same neighbours, order and bits either way
+        (tests/test_neighbors_validation.py); compact, a sweep of the list reads no unused slot: the
+        500 000-particle settled bed's two threads 1.2x padded at 16 slots (BENCHMARKS.md).  Builds write a
+        padded ``spare`` and pack it into the compact ``list``."""
+        if self.compact and slot_major:
+            raise ValueError("Contacts: a compact list has no slot-major order (compact=False with slot_major)")
         self.half = int(half)
         """1: the list holds each pair once (j > i; the CPU's layout, pair reactions added to both ends);
         0: both directions (each particle gathers its own forces: CUDA, and the threaded CPU step's "full"
@@ -90,7 +100,7 @@ class Contacts:
         self.query_radius = 2.0 * model.radius_max + self.skin
         """Search radius of the neighbour grid [m]."""
         self.list = self.empty_list(capacity)
-        self.spare = self.empty_list(capacity)
+        self.spare = self.empty_spare(capacity)
         self.x_ref = wp.zeros(n, dtype=wp.vec3, device=d)
         """Positions at the last build [m], shape [N]."""
         self.slab = wp.zeros(n, dtype=int, device=d)
@@ -110,6 +120,7 @@ class Contacts:
         """Wall offsets at the last build [m], shape [W]."""
         self.rebuild_flag = wp.ones(1, dtype=int, device=d)
         self.overflow = wp.zeros(1, dtype=int, device=d)
+        self._go = wp.zeros(1, dtype=int, device=d)  # an eager build's copy: never halted
         self.halt = wp.zeros(1, dtype=int, device=d)
         """1 after a build inside a captured graph overflowed: the graph's remaining steps do nothing."""
         self.rebuilds_dev = wp.zeros(1, dtype=int, device=d)
@@ -136,7 +147,13 @@ class Contacts:
         self.rebuilds_dev.zero_()
 
     def empty_list(self, capacity):
-        """A NeighborList of ``capacity`` slots a particle on this Contacts' device and layout, every count zero."""
+        """A NeighborList of ``capacity`` slots a particle on this Contacts' device and layout (compact or padded),
+        every count zero."""
+        return _empty_list(self._n, capacity, self._device, self.slot_major, self.compact)
+
+    def empty_spare(self, capacity):
+        """The list a build writes into: padded, ``capacity`` slots a particle (packed into ``list`` after, when
+        that is compact; else the two are swapped)."""
         return _empty_list(self._n, capacity, self._device, self.slot_major)
 
     def pairs(self):
@@ -158,6 +175,13 @@ class Contacts:
         """(count [N], index [N, K], shear [N, K, 3] in m) host copies, whatever the storage order."""
         cap = self.list.capacity
         idx, sh = self.list.index.numpy(), self.list.shear.numpy()
+        if self.list.compact:
+            cnt = self.list.count.numpy()
+            start = self.list.start.numpy()
+            mask = np.arange(cap)[None, :] < cnt[:, None]
+            index, shear = np.zeros((len(cnt), cap), np.int32), np.zeros((len(cnt), cap, 3), np.float32)
+            index[mask], shear[mask] = idx[: start[-1]], sh[: start[-1]]  # row-major: the compact order
+            return cnt, index, shear
         if self.slot_major:
             return self.list.count.numpy(), idx.reshape(cap, -1).T.copy(), sh.reshape(cap, -1, 3).transpose(1, 0, 2).copy()
         return self.list.count.numpy(), idx.reshape(-1, cap), sh.reshape(-1, cap, 3)
@@ -167,12 +191,20 @@ class Contacts:
         index = np.asarray(index, np.int32)
         shear = np.asarray(shear, np.float32)
         cap = index.shape[1]
+        count = np.asarray(count, np.int32)
         self.list = self.empty_list(cap)
-        self.spare = self.empty_list(cap)
-        if self.slot_major:
-            index, shear = index.T, shear.transpose(1, 0, 2)
+        self.spare = self.empty_spare(cap)
         d = self._device
-        self.list.count.assign(wp.array(np.asarray(count, np.int32), dtype=int, device=d))
+        if self.list.compact:
+            mask = np.arange(cap)[None, :] < count[:, None]
+            start = np.concatenate([[0], np.cumsum(count)]).astype(np.int32)
+            packed_i, packed_s = np.zeros(len(count) * cap, np.int32), np.zeros((len(count) * cap, 3), np.float32)
+            packed_i[: start[-1]], packed_s[: start[-1]] = index[mask], shear[mask]
+            index, shear = packed_i, packed_s
+            self.list.start.assign(wp.array(start, dtype=int, device=d))
+        elif self.slot_major:
+            index, shear = index.T, shear.transpose(1, 0, 2)
+        self.list.count.assign(wp.array(count, dtype=int, device=d))
         self.list.index.assign(wp.array(np.ascontiguousarray(index).reshape(-1), dtype=int, device=d))
         self.list.shear.assign(wp.array(np.ascontiguousarray(shear).reshape(-1, 3), dtype=wp.vec3, device=d))
 
@@ -191,7 +223,7 @@ class Contacts:
         while True:
             self.overflow.zero_()
             if self.spare.capacity != self.list.capacity and self.spare.capacity < self.list.capacity:
-                self.spare = self.empty_list(self.list.capacity)
+                self.spare = self.empty_spare(self.list.capacity)
             n = m.particle_count
             if pool is not None and threads > 1:
                 cut = np.linspace(0, n, threads + 1).astype(int)
@@ -203,15 +235,21 @@ class Contacts:
             need = int(self.overflow.numpy()[0])
             if need == 0:
                 break
-            self.spare = self.empty_list(int(math.ceil(need * 1.25)))
+            self.spare = self.empty_spare(int(math.ceil(need * 1.25)))
             self.grow_count += 1
-        self.list, self.spare = self.spare, self.list
+        if self.compact:  # pack the build into the compact list (the old one read by the build is done with)
+            if self.list.capacity < self.spare.capacity:
+                self.list = self.empty_list(self.spare.capacity)
+            K.launch_copy_list(self, m, src=self.spare, dst=self.list, dim=self._dim(n), halt=self._go)
+        else:
+            self.list, self.spare = self.spare, self.list
         self._rebuilds_host += 1
         self._walls_probes(state, probes, pool if threads > 1 else None, threads)
 
     def rebuild_captured(self, state: State, probes):
-        """The rebuild as it runs inside a captured graph: fixed buffers (build into ``spare``, copy back), no
-        host reads; an overflow sets ``halt`` (Solver.advance then grows the list eagerly)."""
+        """The rebuild as it runs inside a captured graph: fixed buffers (build into ``spare``, copy back -- or
+        pack, into a compact list), no host reads; an overflow sets ``halt`` (Solver.advance then grows the list
+        eagerly)."""
         m = self.model
         n = m.particle_count
         if self.half == 2:

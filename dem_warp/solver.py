@@ -92,6 +92,9 @@ class Solver:
         self.half = 0 if model.device.is_cuda else 1
         # slot storage: slot-major on CUDA (coalesced), particle-major on the CPU (each particle's slots together)
         self.slot_major = bool(model.device.is_cuda)
+        self.compact = None
+        """The neighbour list compact (True), padded (False) or, None, the device's default: compact on the CPU
+        with particle-major slots (Contacts.compact)."""
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
         self.contact_while_bonded = True
         """Hertz-Mindlin acts between overlapping bonded particles too (the study's model); False: only
@@ -164,7 +167,7 @@ class Solver:
     def contacts(self, state: State) -> Contacts:
         """A Contacts for ``state`` in this solver's layout (skin, capacity, half list, slots), its list built."""
         c = Contacts(self.model, self.skin, capacity=self.neighbor_capacity, half=self.half, slot_major=self.slot_major,
-                     chunk=self.chunk)
+                     chunk=self.chunk, compact=self.compact)
         self.rebuild(state, c)
         return c
 
@@ -234,7 +237,7 @@ class Solver:
         b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
         c = contacts
         if c.spare.capacity != c.list.capacity:
-            c.spare = c.empty_list(c.list.capacity)
+            c.spare = c.empty_spare(c.list.capacity)
         key = (id(state), id(c), id(c.list), id(c.spare), id(b), b.count, id(self.probes), self.dt, self.damping,
                c.skin, c.wall_skin, self.contact_while_bonded, self.contact_load)
         hit = self._graphs.get(steps)

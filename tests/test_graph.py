@@ -21,7 +21,7 @@ SOFT = (2600.0, 1.0e7, 0.3)
 R = 0.004
 
 
-def scene(device, half, graph, spacing, capacity=16, slot_major=None):
+def scene(device, half, graph, spacing, capacity=16, slot_major=None, compact=None, threads=None):
     """A lattice of spheres over a floor that oscillates, in a box; bonds in the lowest layer."""
     b = builder({"s": SOFT, "w": SOFT}, {("s", "s"): (0.4, 0.4, 0.1), ("s", "w"): (0.5, 0.3, 0.05)},
                 gravity=(0.0, 0.0, -9.81))
@@ -35,10 +35,12 @@ def scene(device, half, graph, spacing, capacity=16, slot_major=None):
         b.add_wall(dw.Wall(name, v, t, "w", motion=motion))
     model = b.finalize(device)
     state = model.state()
-    solver = dw.Solver(model, dt=2e-5, neighbor_capacity=capacity, graph=graph)
-    solver.half = half
+    solver = dw.Solver(model, dt=2e-5, neighbor_capacity=capacity, graph=graph, threads=threads)
+    if threads is None:
+        solver.half = half
     if slot_major is not None:
         solver.slot_major = slot_major
+    solver.compact = compact
     c = solver.contacts(state)
     bonds = None
     if spacing < 2.01 * R:
@@ -141,6 +143,43 @@ def test_slot_storage_orders_agree_bitwise_and_checkpoint_between_them(device, h
         assert c2.slot_major == dst
         for a, b in zip(c2.numpy_lists(), out[src][3].numpy_lists()):
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("threads", [None, 2])
+def test_compact_and_padded_lists_agree_bitwise_and_checkpoint_between_them(device, threads):
+    """The compact list (each particle's used slots right after the previous particle's: the CPU's default)
+    and the padded one (K slots a particle) hold the same neighbours in the same order, so every bit of the
+    motion is the same -- through in-graph rebuilds, a list grown from 2 slots and (CPU) the threaded slab
+    step's eager builds; a checkpoint of one restores into the other."""
+    if threads and device != "cpu":
+        pytest.skip("threads: a CPU option")
+    from dem_warp import checkpoint
+    out = {}
+    for compact in (False, True):
+        model, state, solver, c, bonds = scene(device, 1 if device == "cpu" else 0, True, 2.0 * R * 0.9995, capacity=2,
+                                               slot_major=False, compact=compact, threads=threads)
+        assert c.compact == compact and c.list.compact == int(compact) and c.grow_count >= 1
+        solver.advance(state, c, bonds, 200)
+        if compact:  # the packed rows: start[i + 1] = start[i] + count[i]
+            cnt, start = c.list.count.numpy(), c.list.start.numpy()
+            np.testing.assert_array_equal(np.diff(start), cnt)
+            assert start[0] == 0 and start[-1] == cnt.sum() < cnt.size * c.capacity
+        out[compact] = snapshot(model, state, c), checkpoint.collect(state, c, bonds), solver, c
+    assert out[True][0]["rebuilds"] >= 2
+    assert_same(out[False][0], out[True][0], device, 1 if device == "cpu" else 0)
+    cnt = out[False][1]["nbr_count"]
+    np.testing.assert_array_equal(cnt, out[True][1]["nbr_count"])
+    used = np.arange(out[False][3].capacity)[None, :] < cnt[:, None]  # (a padded row's unused slots keep old ids)
+    for k in ("nbr_index", "nbr_shear"):
+        a, b = (np.asarray(out[m][1][k]).reshape(len(cnt), out[m][3].capacity, -1) for m in (False, True))
+        np.testing.assert_array_equal(a[used], b[used], err_msg=k)
+    for src, dst in ((True, False), (False, True)):
+        c2 = checkpoint.restore_contacts(out[dst][2], out[src][1])
+        assert c2.compact == dst
+        (ca, ia, sa), (cb, ib, sb) = c2.numpy_lists(), out[src][3].numpy_lists()
+        np.testing.assert_array_equal(ca, cb)
+        np.testing.assert_array_equal(ia[used], ib[used])
+        np.testing.assert_array_equal(sa[used], sb[used])
 
 
 def test_failed_capture_falls_back_to_steps(device, monkeypatch):

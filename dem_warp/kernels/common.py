@@ -206,18 +206,24 @@ def walls_with_sums(walls, sums):
 
 @wp.struct
 class NeighborList:
-    """The Verlet neighbour list: K slots a particle, each a neighbour id and the contact's tangential
-    displacement."""
+    """The Verlet neighbour list: up to K slots a particle, each a neighbour id and the contact's tangential
+    displacement; padded (K slots a particle, particle- or slot-major) or compact (each particle's used slots
+    right after the previous particle's: the CPU's, so that a sweep of the list reads no unused slot)."""
     capacity: int
-    """Slots per particle K."""
+    """Slots per particle K (at most K neighbours a particle) [-]."""
     stride_i: int
-    """Slot k of particle i is at i*stride_i + k*stride_k: (K, 1) particle-major (the CPU's, each
-    particle's slots together), (1, N) slot-major (CUDA: consecutive threads read consecutive words)."""
+    """Padded: slot k of particle i is at i*stride_i + k*stride_k: (K, 1) particle-major (each particle's
+    slots together), (1, N) slot-major (CUDA: consecutive threads read consecutive words)."""
     stride_k: int
+    compact: int
+    """1: slot k of particle i is at start[i] + k (start the running sum of the counts); 0: padded [-]."""
+    start: wp.array(dtype=int)
+    """Compact: each particle's first slot, start[i + 1] = start[i] + count[i], shape [N + 1] (padded: [1],
+    unused)."""
     count: wp.array(dtype=int)
     """Neighbours of each particle, shape [N]."""
     index: wp.array(dtype=int)
-    """Neighbour ids, shape [N*K] (see stride_i)."""
+    """Neighbour ids, shape [N*K] (see stride_i; compact: the first start[N] used)."""
     shear: wp.array(dtype=wp.vec3)
     """Tangential displacement xi of each contact [m], shape [N*K]."""
 
@@ -225,6 +231,8 @@ class NeighborList:
 @wp.func
 def nbr_slot(nl: NeighborList, i: int, k: int):
     """Index of slot k of particle i in a NeighborList's index and shear arrays."""
+    if nl.compact != 0:
+        return nl.start[i] + k
     return i * nl.stride_i + k * nl.stride_k
 
 

@@ -20,8 +20,8 @@ def rebuild_done_kernel(overflow: wp.array(dtype=int), halt: wp.array(dtype=int)
 
 @wp.kernel
 def copy_list_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=int), n_items: int, chunk: int):
-    """dst = src (same capacity), the used slots only; skipped after an overflow
-    so that dst keeps the history the next build matches against."""
+    """dst = src (dst's capacity at least src's; either layout), the used slots only; skipped after an
+    overflow so that dst keeps the history the next build matches against."""
     tid = wp.tid()
     if halt[0] != 0:
         return
@@ -31,6 +31,19 @@ def copy_list_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=
         for k in range(c):
             dst.index[nbr_slot(dst, i, k)] = src.index[nbr_slot(src, i, k)]
             dst.shear[nbr_slot(dst, i, k)] = src.shear[nbr_slot(src, i, k)]
+
+
+@wp.kernel
+def list_start_kernel(src: NeighborList, dst: NeighborList, halt: wp.array(dtype=int), n_items: int):
+    """A compact list's starts from src's counts (one thread: the running sum, start[i + 1] = start[i] +
+    count[i]), before copy_list_kernel fills it; skipped after an overflow, as the copy."""
+    if halt[0] != 0:
+        return
+    s = int(0)
+    for i in range(n_items):
+        dst.start[i] = s
+        s += src.count[i]
+    dst.start[n_items] = s
 
 
 # --------------------------------------------------------------------------- neighbour list
@@ -115,9 +128,14 @@ def launch_build_neighbors(contacts, state, model, *, old, new, dim, start=0, en
            chunk=c.chunk)
 
 
-def launch_copy_list(contacts, model, *, src, dst, dim):
-    """copy_list_kernel: ``dst`` = ``src`` (counts, indices, history) unless contacts.halt is set."""
-    launch(copy_list_kernel, dim, model.device, src=src, dst=dst, halt=contacts.halt, n_items=model.particle_count,
+def launch_copy_list(contacts, model, *, src, dst, dim, halt=None):
+    """copy_list_kernel: ``dst`` = ``src`` (counts, indices, history) unless ``halt`` (default contacts.halt) is
+    set; a compact ``dst`` has its starts summed first (list_start_kernel), so the copy packs a padded ``src``
+    into it."""
+    halt = contacts.halt if halt is None else halt
+    if dst.compact:
+        launch(list_start_kernel, 1, model.device, src=src, dst=dst, halt=halt, n_items=model.particle_count)
+    launch(copy_list_kernel, dim, model.device, src=src, dst=dst, halt=halt, n_items=model.particle_count,
            chunk=contacts.chunk)
 
 
