@@ -58,6 +58,14 @@ def slabs(x: np.ndarray, width: float, min_slabs: int = 8) -> tuple[np.ndarray, 
     return sl, a
 
 
+COMPACT_MIN = 50_000
+"""Particles from which the CPU's list is compact by default (Contacts.compact).  Paired against the padded
+list of 16 slots on this project's 2-core CPU (BENCHMARKS.md 'The compact neighbour list', 2026-12-24), serial /
+two threads: the peer's settled 25 k bed 0.98 / 0.97x, the coarse study bed (62 k, bonded) 1.00 / 0.99x, a
+100 k bed 1.02 / 1.02x, the full-scale study bed (507 k, bonded) 1.02 / 1.05x, the peer's 500 k bed 1.05 /
+1.14x: what a sweep saves grows with the bed, against one load more a particle."""
+
+
 def _empty_list(n, capacity, device, slot_major=False, compact=False):
     nl = K.NeighborList()
     nl.capacity = int(capacity)
@@ -79,12 +87,13 @@ class Contacts:
         n = model.particle_count
         self.model = model
         self._n, self._device = n, d
-        self.compact = bool(d.is_cpu and not slot_major) if compact is None else bool(compact)
-        """The list compact (each particle's used slots after the previous one's; default on the CPU with
-        particle-major slots) or padded (K slots a particle).  The same neighbours, order and bits either way
-        (tests/test_neighbors_validation.py); compact, a sweep of the list reads no unused slot: the
-        500 000-particle settled bed's two threads 1.2x padded at 16 slots (BENCHMARKS.md).  Builds write a
-        padded ``spare`` and pack it into the compact ``list``."""
+        if compact is None:
+            compact = d.is_cpu and not slot_major and n >= COMPACT_MIN
+        self.compact = bool(compact)
+        """The list compact (each particle's used slots after the previous one's: by default on the CPU with
+        particle-major slots from COMPACT_MIN particles) or padded (K slots a particle).  The same neighbours,
+        order and bits either way (tests/test_graph.py); compact, a sweep of the list reads no unused slot.
+        Builds write a padded ``spare`` and pack it into the compact ``list``."""
         if self.compact and slot_major:
             raise ValueError("Contacts: a compact list has no slot-major order (compact=False with slot_major)")
         self.half = int(half)

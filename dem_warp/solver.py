@@ -93,8 +93,8 @@ class Solver:
         # slot storage: slot-major on CUDA (coalesced), particle-major on the CPU (each particle's slots together)
         self.slot_major = bool(model.device.is_cuda)
         self.compact = None
-        """The neighbour list compact (True), padded (False) or, None, the device's default: compact on the CPU
-        with particle-major slots (Contacts.compact)."""
+        """The neighbour list compact (True), padded (False) or, None, the default: compact on the CPU with
+        particle-major slots from contacts.COMPACT_MIN particles (Contacts.compact)."""
         self._no_bonds = Bonds(model, np.zeros((0, 2)), make_bond_params(1, 1, 1, 1, 1))
         self.contact_while_bonded = True
         """Hertz-Mindlin acts between overlapping bonded particles too (the study's model); False: only

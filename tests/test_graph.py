@@ -182,6 +182,16 @@ def test_compact_and_padded_lists_agree_bitwise_and_checkpoint_between_them(devi
         np.testing.assert_array_equal(sa[used], sb[used])
 
 
+def test_compact_by_default_on_the_cpu_from_compact_min(device, monkeypatch):
+    """The default (Solver.compact None): compact on the CPU's particle-major slots from COMPACT_MIN particles,
+    padded below and on CUDA's slot-major slots."""
+    from dem_warp import contacts
+    for least, want in ((10 ** 9, False), (1, device == "cpu")):
+        monkeypatch.setattr(contacts, "COMPACT_MIN", least)
+        c = scene(device, 0, False, 3.0 * R)[3]
+        assert c.compact == want and c.list.compact == int(want)
+
+
 def test_failed_capture_falls_back_to_steps(device, monkeypatch):
     """Where a graph cannot be captured (a driver without conditional nodes), advance() warns and steps."""
 

@@ -229,11 +229,18 @@ class NeighborList:
 
 
 @wp.func
+def nbr_row(nl: NeighborList, i: int):
+    """Index of particle i's first slot in a NeighborList's index and shear arrays (slot k at
+    nbr_row + k * stride_k: a loop over i's slots takes the layout's branch once)."""
+    if nl.compact != 0:
+        return nl.start[i]
+    return i * nl.stride_i
+
+
+@wp.func
 def nbr_slot(nl: NeighborList, i: int, k: int):
     """Index of slot k of particle i in a NeighborList's index and shear arrays."""
-    if nl.compact != 0:
-        return nl.start[i] + k
-    return i * nl.stride_i + k * nl.stride_k
+    return nbr_row(nl, i) + k * nl.stride_k
 
 
 @wp.struct

@@ -10,7 +10,7 @@ from ..laws.normal import PairParams
 from ..laws.rolling import rolling_torque_magnitude
 from .bonds import bonded_pair
 from .common import (Bodies, BondList, NeighborList, Particles, Probes, Schedule, Sums, Walls, bodies, launch,
-                     nbr_slot, schedule, sums)
+                     nbr_row, schedule, sums)
 from .walls import closest_point_triangle64, plate_foot
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
@@ -33,8 +33,9 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
     roll = roll_in
     load = load_in
     sig = sig_in
+    row0 = nbr_row(nbr, i)
     for k in range(nbr.count[i]):
-        slot = nbr_slot(nbr, i, k)
+        slot = row0 + k * nbr.stride_k
         j = nbr.index[slot]
         d = body.x[j] - xi
         dist = wp.length(d)
