@@ -38,10 +38,15 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
         slot = row0 + k * nbr.stride_k
         j = nbr.index[slot]
         d = body.x[j] - xi
-        dist = wp.length(d)
         rj = particles.radius[j]
-        delta = ri + rj - dist
-        overlap = delta > 0.0 and dist > 0.0
+        rsum = ri + rj
+        dist = float(0.0)
+        delta = float(0.0)
+        overlap = False
+        if wp.dot(d, d) < rsum * rsum * 1.0001:  # (farther, no rounding makes delta > 0: no root taken)
+            dist = wp.length(d)
+            delta = rsum - dist
+            overlap = delta > 0.0 and dist > 0.0
         if overlap and contact_bonded == 0:
             if bonded_pair(bonds, i, j) != 0:
                 overlap = False  # the intact bond alone acts (history starts afresh when it breaks)
