@@ -43,7 +43,10 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
         dist = float(0.0)
         delta = float(0.0)
         overlap = False
-        if wp.dot(d, d) < rsum * rsum * 1.0001:  # (farther, no rounding makes delta > 0: no root taken)
+        # the half lists (the CPU's): the root only where the squared distance allows an overlap (farther, no
+        # rounding makes delta > 0); the full list (CUDA's) takes it always -- the same bits either way
+        # (BENCHMARKS.md: the CPU's serial step 1.04x, CUDA's 1 M bench 0.99x with the bound)
+        if half == 0 or wp.dot(d, d) < rsum * rsum * 1.0001:
             dist = wp.length(d)
             delta = rsum - dist
             overlap = delta > 0.0 and dist > 0.0
