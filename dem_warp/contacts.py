@@ -23,6 +23,7 @@ import warp as wp
 
 from . import kernels as K
 from .broadphase import CellGrid
+from .errors import ConfigError
 from .model import Model, State
 
 
@@ -95,7 +96,8 @@ class Contacts:
         order and bits either way (tests/test_graph.py); compact, a sweep of the list reads no unused slot.
         Builds write a padded ``spare`` and pack it into the compact ``list``."""
         if self.compact and slot_major:
-            raise ValueError("Contacts: a compact list has no slot-major order (compact=False with slot_major)")
+            raise ConfigError("Solver.compact", True, "a compact list has no slot-major order: set Solver.slot_major "
+                              "= False with it, or leave compact None (the default)")
         self.half = int(half)
         """1: the list holds each pair once (j > i; the CPU's layout, pair reactions added to both ends);
         0: both directions (each particle gathers its own forces: CUDA, and the threaded CPU step's "full"

@@ -148,3 +148,32 @@ def test_full_and_half_layouts_agree(device, rng):
     for (i, j), v in a.items():
         k = list(idx[j, :cnt[j]]).index(i)
         np.testing.assert_array_equal(sh[j, k], -v)
+
+
+@pytest.mark.parametrize("threads", [None, 1])
+def test_the_smallest_overlap_is_a_contact(device, threads):
+    """Two spheres overlapping by 1e-7 m (1.25e-5 of R_i + R_j, a few float32 ulps of their distance) touch in
+    every layout: the pair loop takes the root only where |d|^2 < (R_i + R_j)^2 (1 + 1e-4), and a bound any
+    tighter than 1 - 2.5e-5 would drop this contact.  The force is Hertz's, F = 4/3 E* sqrt(R*) delta^1.5
+    (E* = E / (2 (1 - nu^2)), R* = R / 2), delta from the float32 positions; its error is that of delta,
+    two ulps of the distance: rtol = 1.5 * 2 ulp(0.008) / delta."""
+    if threads and device != "cpu":
+        pytest.skip("threads: a CPU option")
+    R, gap = 0.004, 1e-7
+    b = builder({"s": SOFT}, {("s", "s"): (0.5, 0.3, 0.0)})
+    b.add_particles([[0.0, 0.0, 0.0], [2 * R - gap, 0.0, 0.0]], R, "s")
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=1e-6, threads=threads)
+    c = solver.contacts(state)
+    solver.step(state, c)
+    x = state.x.numpy().astype(np.float64)
+    delta = 2 * float(np.float32(R)) - abs(x[1, 0] - x[0, 0])
+    assert 0.5 * gap < delta < 1.5 * gap
+    rho, G, nu = SOFT
+    E_star = 2 * G * (1 + nu) / (2 * (1 - nu * nu))
+    F = 4.0 / 3.0 * E_star * np.sqrt(R / 2) * delta ** 1.5
+    f = state.f.numpy()[:, 0]
+    rtol = 1.5 * 2 * np.spacing(np.float32(2 * R)) / delta
+    np.testing.assert_allclose(np.abs(f), F, rtol=rtol)
+    assert f[0] == -f[1] != 0.0
