@@ -2,9 +2,10 @@
 import warp as wp
 
 from ..laws.bond import BondParams, bond_broken, bond_increment
-from .common import Bodies, BondList, Probes, Schedule, Sums, bodies, launch, schedule, sums
+from .common import (STEP_MODULE_OPTIONS, Bodies, BondList, Probes, Schedule, Sums, bodies, launch, schedule,
+                     sums)
 
-wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints, -O3 on the CPU (kernels.common)
 
 
 @wp.kernel

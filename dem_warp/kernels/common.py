@@ -7,6 +7,12 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
+STEP_MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
+"""Module options of the step's kernels (forces, bonds, integration): no adjoints, and LLVM's -O3 on the CPU
+(Warp's CPU default is -O2; CUDA's is -O3 already).  The same bits as -O2 and the same cold compile time
+(the 25 k settled bed's x, v, omega, f after 300 steps, serial and two threads; the force kernel 1.46 s either
+way); the serial step 1.02-1.03x, two threads ~1.01-1.02x (BENCHMARKS.md, 'LLVM -O3 for the step's kernels')."""
+
 MOTION_FIXED = wp.constant(0)
 MOTION_SINE = wp.constant(1)
 MOTION_VELOCITY = wp.constant(2)

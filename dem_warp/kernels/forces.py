@@ -9,11 +9,11 @@ from ..laws.contact import hertz_mindlin
 from ..laws.normal import PairParams
 from ..laws.rolling import rolling_torque_magnitude
 from .bonds import bonded_pair
-from .common import (Bodies, BondList, NeighborList, Particles, Probes, Schedule, Sums, Walls, bodies, launch,
-                     nbr_row, schedule, sums)
+from .common import (STEP_MODULE_OPTIONS, Bodies, BondList, NeighborList, Particles, Probes, Schedule, Sums, Walls,
+                     bodies, launch, nbr_row, schedule, sums)
 from .walls import closest_point_triangle64, plate_foot
 
-wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints, -O3 on the CPU (kernels.common)
 
 
 @wp.func
@@ -321,7 +321,8 @@ def force_kernel_for(half: int, probes: bool, check_bonded: bool, load: bool = T
 
 
 def _make_force_kernel(HALF: int, PROBES: int, CONTACT_BONDED: int, LOAD: int, PLATES: int, BLOCKS: int):
-    @wp.kernel(enable_backward=False, module="unique", launch_bounds=(256, BLOCKS) if BLOCKS > 0 else None)
+    @wp.kernel(enable_backward=False, module="unique", module_options=STEP_MODULE_OPTIONS,
+               launch_bounds=(256, BLOCKS) if BLOCKS > 0 else None)
     def force_kernel(
         body: Bodies,
         particles: Particles,

@@ -1,9 +1,9 @@
 """Integration: symplectic Euler with compensated (Kahan) sums, and the device clock."""
 import warp as wp
 
-from .common import Bodies, Particles, Schedule, Sums, bodies, launch, schedule, sums
+from .common import STEP_MODULE_OPTIONS, Bodies, Particles, Schedule, Sums, bodies, launch, schedule, sums
 
-wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
+wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints, -O3 on the CPU (kernels.common)
 
 
 @wp.kernel
