@@ -150,6 +150,57 @@ def test_full_and_half_layouts_agree(device, rng):
         np.testing.assert_array_equal(sh[j, k], -v)
 
 
+@pytest.mark.parametrize("layout", ["half", "full", "slot_major", "compact", "slab"])
+def test_rows_hold_the_touching_pairs_first_and_keep_their_history(device, rng, layout):
+    """Each row of the list holds the pairs that touch at the build (|x_j - x_i| < R_i + R_j) before those within
+    the skin only, and still exactly the pairs of brute force; a rebuild of the unmoved bed carries every pair's
+    tangential history to its new slot bit for bit.  The bed: a jittered lattice of spacing 2 R (1 +- 3 %),
+    about half its listed pairs touching, settled for 40 steps so that the touching pairs have history; pairs
+    within 1e-5 of R_i + R_j (float32 rounding of the build's distance) are not classified."""
+    if layout == "slab" and device != "cpu":
+        pytest.skip("the slab layout: a CPU option")
+    R = 0.004
+    g = np.stack(np.meshgrid(*[np.arange(7)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(float)
+    x = g * 2 * R + rng.uniform(-0.03, 0.03, g.shape) * 2 * R + [R, R, R]
+    b = builder({"s": SOFT}, {("s", "s"): (0.5, 0.3, 0.1)}, gravity=(0, 0, -9.81))
+    b.add_particles(x, R, "s", velocity=rng.normal(0, 0.01, x.shape))
+    model = b.finalize(device)
+    state = model.state()
+    solver = dw.Solver(model, dt=2e-5, neighbor_capacity=3, threads=2 if layout == "slab" else None)
+    if layout in ("half", "full", "slot_major", "compact"):
+        solver.half = 0 if layout == "full" else 1
+        solver.slot_major = layout == "slot_major"
+        solver.compact = layout == "compact"
+    c = solver.contacts(state)
+    assert c.grow_count >= 1  # grown from 3 slots: the rows were built again
+    for _ in range(40):
+        solver.step(state, c)
+    solver.rebuild(state, c)
+    cnt, idx, sh = c.numpy_lists()
+    xs = state.x.numpy().astype(np.float64)
+    rad = model.radius_np
+    touching_rows = 0
+    for i in range(len(cnt)):
+        js = idx[i, :cnt[i]]
+        dist = np.linalg.norm(xs[js] - xs[i], axis=1) / (rad[i] + rad[js])
+        sure = np.abs(dist - 1.0) > 1e-5
+        kinds = (dist < 1.0)[sure]  # True: touching
+        assert not np.any(kinds[1:] & ~kinds[:-1]), (i, dist)  # no touching pair after one that does not touch
+        touching_rows += int(kinds.any() and (~kinds).any())
+    assert touching_rows > len(cnt) // 4  # rows with both kinds: the order was tested
+    listed = {(min(i, int(j)), max(i, int(j))) for i in range(len(cnt)) for j in idx[i, :cnt[i]]}
+    assert listed == brute_pairs(xs, rad, c.skin)
+    # the history moved with its pair: a second rebuild of the unmoved bed gives every pair the same xi
+    before = {(i, int(j)): sh[i, k].copy() for i in range(len(cnt)) for k, j in enumerate(idx[i, :cnt[i]])}
+    assert sum(float(np.abs(v).sum()) > 0 for v in before.values()) > len(before) // 4
+    solver.rebuild(state, c)
+    cnt2, idx2, sh2 = c.numpy_lists()
+    after = {(i, int(j)): sh2[i, k] for i in range(len(cnt2)) for k, j in enumerate(idx2[i, :cnt2[i]])}
+    assert set(after) == set(before)
+    for key, v in before.items():
+        np.testing.assert_array_equal(after[key], v)
+
+
 @pytest.mark.parametrize("threads", [None, 1])
 def test_the_smallest_overlap_is_a_contact(device, threads):
     """Two spheres overlapping by 1e-7 m (1.25e-5 of R_i + R_j, a few float32 ulps of their distance) touch in

@@ -72,15 +72,22 @@ def build_neighbors_kernel(
     half = 0: both directions; 1: each pair once, j > i; 2: each pair once, in the row of the particle of
     the lower slab (the same slab: j > i) -- the threaded CPU step's coloured layout.  A pair's tangential
     history is carried over from i's old row, or (half = 2, where a particle that crossed a slab boundary
-    turns the pair round) from j's old row, negated (xi_ji = -xi_ij).  Cell-order positions [start, n_items):
-    each particle's row is written by the thread that takes it, so disjoint ranges may build at once."""
+    turns the pair round) from j's old row, negated (xi_ji = -xi_ij).  Each row holds the pairs that touch
+    at the build (|x_j - x_i| < R_i + R_j) first, in the order found, then the others (in the reverse
+    order): the force kernel's overlap test then goes the same way for a row's first entries while a bed
+    keeps its contacts, and the CPU predicts it (BENCHMARKS.md, 'Touching pairs first').  The others are
+    written from the row's end and moved after the touching ones once the row is done.  Cell-order positions
+    [start, n_items): each particle's row is written by the thread that takes it, so disjoint ranges may
+    build at once."""
     tid = wp.tid()
+    cap = nbr_new.capacity
     for t in range(start + tid * chunk, wp.min(start + tid * chunk + chunk, n_items)):
         i = grid.sorted_ids[t]
         xi = x[i]
         ri = radius[i]
         n_old = nbr_old.count[i]
-        count = int(0)
+        n_touch = int(0)  # touching pairs found: slots 0, 1, ...
+        n_far = int(0)  # the others: slots cap - 1, cap - 2, ...
         ci = cell_coords(grid, xi)
         for dx in range(-1, 2):
             for dy in range(-1, 2):
@@ -93,9 +100,14 @@ def build_neighbors_kernel(
                             take = j != i and (slab[j] > slab[i] or (slab[j] == slab[i] and j > i))
                         if take:
                             d = wp.length(x[j] - xi)
-                            if d < ri + radius[j] + skin:
-                                if count < nbr_new.capacity:
-                                    slot = nbr_slot(nbr_new, i, count)
+                            rsum = ri + radius[j]
+                            if d < rsum + skin:
+                                touching = d < rsum
+                                if n_touch + n_far < cap:
+                                    k_new = n_touch
+                                    if not touching:
+                                        k_new = cap - 1 - n_far
+                                    slot = nbr_slot(nbr_new, i, k_new)
                                     nbr_new.index[slot] = j
                                     xi_t = wp.vec3(0.0)
                                     found = int(0)
@@ -108,10 +120,23 @@ def build_neighbors_kernel(
                                             if nbr_old.index[nbr_slot(nbr_old, j, k)] == i:
                                                 xi_t = -nbr_old.shear[nbr_slot(nbr_old, j, k)]
                                     nbr_new.shear[slot] = xi_t
-                                count += 1
-        if count > nbr_new.capacity:
+                                if touching:
+                                    n_touch += 1
+                                else:
+                                    n_far += 1
+        count = n_touch + n_far
+        if count > cap:
             wp.atomic_max(overflow, 0, count)
-            count = nbr_new.capacity
+            count = cap  # the row is not used: the eager build grows the list, a captured one halts
+        else:
+            # the others, from slots [cap - n_far, cap), moved down to follow the touching ones (a move to a
+            # lower slot, in increasing order: no entry is overwritten before it moves)
+            for k in range(n_far):
+                src_slot = nbr_slot(nbr_new, i, cap - n_far + k)
+                dst_slot = nbr_slot(nbr_new, i, n_touch + k)
+                if dst_slot != src_slot:
+                    nbr_new.index[dst_slot] = nbr_new.index[src_slot]
+                    nbr_new.shear[dst_slot] = nbr_new.shear[src_slot]
         nbr_new.count[i] = count
         x_ref[i] = xi
 
