@@ -26,6 +26,7 @@
 # bounds: the 1 M bench with the force kernel at the compiler's 158 registers and under __launch_bounds__(256, 2 | 3)
 #         (128 / 80 registers, spilling; DEM_WARP_FORCE_BLOCKS; benchmarks/kernel_resources.py) -- ~4 min cold
 # plates: the 1 M bench with a plate's contacts by its plane and by the BVH query (DEM_WARP_CUDA_PLATES=1 / 0), twice
+# abbed: `ab` on the study's settled bed (bench_order.py, cells), prepared on the card if absent
 # order: the full-scale study bed's step in fill order against the Morton numbering (benchmarks/bench_order.py;
 #        needs the settled stage, which `design` leaves in prepared/)
 # Next session (docs/gpu.md): runprofile, ab and the skin done 2026-12-24 (BENCHMARKS.md, 'GPU, fourth session')
@@ -198,5 +199,19 @@ np.savez('/tmp/bed.npz', x=a['x'], radius=a['radius']); print(len(a['x']), 'part
        timeout "${ORDER_T:-240}" python3 benchmarks/bench_order.py --device cuda:0 --scene scenes/study.toml \
          --bed "$(ls prepared/soil-vibration-study-depth300mm-settled-*.nc | head -1)" --steps 300 --warmup 30 \
          --orders file cells morton 2>&1 | filt | tee "$OUT/order_gpu.txt" ;;
+  abbed)  # a change's speed on a settled bed (the touching-first rows change nothing on the lattice): the study's
+          # settled stage prepared on the card if absent, then bench_order.py (cells, bonded as the scene) with the
+          # code before (.device/base, as `ab`) and the tree, alternated, $AB_ROUNDS rounds
+       ls prepared/soil-vibration-study-depth300mm-settled-*.nc >/dev/null 2>&1 || timeout 200 python3 -m dem_warp.cli \
+         prepare scenes/study.toml --device cuda:0 --no-progress 2>&1 | filt | tail -2
+       bed=$(ls prepared/soil-vibration-study-depth300mm-settled-*.nc | head -1)
+       for r in $(seq "${AB_ROUNDS:-2}"); do
+         for side in base new; do
+           pp=/tmp/site:$PWD; [ $side = base ] && pp=/tmp/site:$PWD/.device/base
+           PYTHONPATH=$pp timeout 200 python3 benchmarks/bench_order.py --device cuda:0 --scene scenes/study.toml \
+             --bed "$bed" --steps 300 --warmup 30 --orders cells 2>&1 | filt | grep "cells" \
+             | sed "s/^/$side round $r  /" | tee -a "$OUT/abbed.txt"
+         done
+       done ;;
   all) tests 150; bench "100000 1000000" 120; timeout 240 bash -c "$(declare -f study filt); OUT=$OUT study \"$SHORT\"" ;;
 esac
