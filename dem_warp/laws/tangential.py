@@ -6,8 +6,11 @@
 
 ``xi`` is the accumulated tangential displacement of the contact [m], kept
 per contact (per pair) and rotated into the current tangent plane each step
-(its length is kept, LIGGGHTS-style).  ``v_t`` is the tangential velocity of
-the particle relative to its partner at the contact point.
+(its length is kept; LIGGGHTS-PUBLIC 3.8's tangential history, in
+src/tangential_model_history.h, projects it without rescaling -- the rescale
+is 4 % of a settled 25 k bed's step, BENCHMARKS.md 'Touching pairs first').
+``v_t`` is the tangential velocity of the particle relative to its partner at
+the contact point.
 """
 import warp as wp
 
