@@ -774,4 +774,7 @@ def validate(c: SceneConfig, *, check_files: bool = True):
     if c.output.snapshot_cycle >= 0:
         ncyc = t.duration * bd.frequency
         if c.output.snapshot_cycle + 1 > ncyc:
-            raise ConfigError("output.snapshot_cycle", c.output.snapshot_cycle, f"< {int(ncyc)} cycles in the run")
+            raise ConfigError("output.snapshot_cycle", c.output.snapshot_cycle,
+                              f"a cycle from 0 to {max(int(ncyc) - 1, 0)}: the run holds {ncyc:.2f} cycles of the "
+                              "board (time.duration x the board's frequency); give a smaller cycle, -1 for none, or a "
+                              "longer run")

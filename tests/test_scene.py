@@ -31,6 +31,7 @@ from scenes import QUICKSTART, ROOT
     ("bin.size=[0.48, 0.12, 0.16]", "bin.size"),
     ("board.size=[0.005, 0.05, 0.03]", "board.size"),
     ("sensor.diameter=0.03", "sensor.diameter"),
+    ("output.snapshot_cycle=1000", "output.snapshot_cycle"),  # past the run's last cycle
 ])
 def test_bad_scene_values_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
