@@ -1,8 +1,8 @@
 """The neighbour list: its build from the cell grid (tangential history carried over) and copies."""
 import warp as wp
 
-from ..broadphase import GridData, cell_coords, cell_index
-from .common import NeighborList, launch, nbr_slot
+from ..broadphase import GridData, cell_coords, wrap_index
+from .common import NeighborList, launch, nbr_row, nbr_slot
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
@@ -86,22 +86,36 @@ def build_neighbors_kernel(
         xi = x[i]
         ri = radius[i]
         n_old = nbr_old.count[i]
+        old_row = nbr_row(nbr_old, i)
         n_touch = int(0)  # touching pairs found: slots 0, 1, ...
         n_far = int(0)  # the others: slots cap - 1, cap - 2, ...
         ci = cell_coords(grid, xi)
+        # the wrapped cell coordinates of the 3 x 3 x 3 block, each axis' three once (broadphase.cell_index's
+        # cells, in its order: an integer modulo is ~25 cycles, and 81 of them were most of a build)
+        wy = wp.vec3i(wrap_index(ci[1] - 1, grid.dim_y), wrap_index(ci[1], grid.dim_y),
+                      wrap_index(ci[1] + 1, grid.dim_y))
+        wz = wp.vec3i(wrap_index(ci[2] - 1, grid.dim_z), wrap_index(ci[2], grid.dim_z),
+                      wrap_index(ci[2] + 1, grid.dim_z))
         for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                for dz in range(-1, 2):
-                    cell = cell_index(grid, ci[0] + dx, ci[1] + dy, ci[2] + dz)
+            wx = wrap_index(ci[0] + dx, grid.dim_x)
+            for dy in range(3):
+                for dz in range(3):
+                    cell = (wx * grid.dim_y + wy[dy]) * grid.dim_z + wz[dz]
                     for s in range(grid.cell_start[cell], grid.cell_start[cell + 1]):
                         j = grid.sorted_ids[s]
-                        take = j != i and (half == 0 or j > i)
-                        if half == 2:
-                            take = j != i and (slab[j] > slab[i] or (slab[j] == slab[i] and j > i))
-                        if take:
-                            d = wp.length(x[j] - xi)
+                        e = x[j] - xi
+                        reach = ri + radius[j] + skin
+                        # the distance first (most candidates are out of reach: a branch the CPU predicts), then
+                        # whether the row takes the pair (j > i: no order to predict); the root only where the
+                        # squared distance allows it (float32 rounding moves |e|^2 by ~1e-7 relative): the same
+                        # pairs as testing every candidate's root
+                        if wp.dot(e, e) < reach * reach * 1.0001:
+                            take = j != i and (half == 0 or j > i)
+                            if half == 2:
+                                take = j != i and (slab[j] > slab[i] or (slab[j] == slab[i] and j > i))
+                            d = wp.length(e)
                             rsum = ri + radius[j]
-                            if d < rsum + skin:
+                            if take and d < reach:
                                 touching = d < rsum
                                 if n_touch + n_far < cap:
                                     k_new = n_touch
@@ -111,10 +125,12 @@ def build_neighbors_kernel(
                                     nbr_new.index[slot] = j
                                     xi_t = wp.vec3(0.0)
                                     found = int(0)
-                                    for k in range(n_old):
-                                        if nbr_old.index[nbr_slot(nbr_old, i, k)] == j:
-                                            xi_t = nbr_old.shear[nbr_slot(nbr_old, i, k)]
+                                    for k in range(n_old):  # (a neighbour is in a row once)
+                                        old_slot = old_row + k * nbr_old.stride_k
+                                        if nbr_old.index[old_slot] == j:
+                                            xi_t = nbr_old.shear[old_slot]
                                             found = 1
+                                            break
                                     if half == 2 and found == 0:
                                         for k in range(nbr_old.count[j]):
                                             if nbr_old.index[nbr_slot(nbr_old, j, k)] == i:
