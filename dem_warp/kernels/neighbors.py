@@ -91,17 +91,24 @@ def build_neighbors_kernel(
         n_far = int(0)  # the others: slots cap - 1, cap - 2, ...
         ci = cell_coords(grid, xi)
         # the wrapped cell coordinates of the 3 x 3 x 3 block, each axis' three once (broadphase.cell_index's
-        # cells, in its order: an integer modulo is ~25 cycles, and 81 of them were most of a build)
+        # cells, in its order)
         wy = wp.vec3i(wrap_index(ci[1] - 1, grid.dim_y), wrap_index(ci[1], grid.dim_y),
                       wrap_index(ci[1] + 1, grid.dim_y))
         wz = wp.vec3i(wrap_index(ci[2] - 1, grid.dim_z), wrap_index(ci[2], grid.dim_z),
                       wrap_index(ci[2] + 1, grid.dim_z))
+        # the three cells along z are consecutive in the grid, so their candidates are one run of sorted_ids
+        # unless the block wraps there: one loop instead of three (a loop's end is a branch the CPU mispredicts)
+        runs = int(3)
+        span = int(1)
+        if wz[0] + 2 == wz[2]:
+            runs = 1
+            span = 3
         for dx in range(-1, 2):
             wx = wrap_index(ci[0] + dx, grid.dim_x)
             for dy in range(3):
-                for dz in range(3):
+                for dz in range(runs):
                     cell = (wx * grid.dim_y + wy[dy]) * grid.dim_z + wz[dz]
-                    for s in range(grid.cell_start[cell], grid.cell_start[cell + 1]):
+                    for s in range(grid.cell_start[cell], grid.cell_start[cell + span]):
                         j = grid.sorted_ids[s]
                         e = x[j] - xi
                         reach = ri + radius[j] + skin
