@@ -214,7 +214,9 @@ def walls_with_sums(walls, sums):
 class NeighborList:
     """The Verlet neighbour list: up to K slots a particle, each a neighbour id and the contact's tangential
     displacement; padded (K slots a particle, particle- or slot-major) or compact (each particle's used slots
-    right after the previous particle's: the CPU's, so that a sweep of the list reads no unused slot)."""
+    right after the previous particle's: the CPU's, so that a sweep of the list reads no unused slot).  A
+    row holds the pairs touching at its build first, then those within the skin only
+    (kernels.neighbors.build_neighbors_kernel)."""
     capacity: int
     """Slots per particle K (at most K neighbours a particle) [-]."""
     stride_i: int
