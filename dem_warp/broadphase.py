@@ -63,9 +63,16 @@ def wrap_index(a: int, n: int):
 
 
 @wp.func
+def cell_linear(g: GridData, wx: int, wy: int, wz: int):
+    """Linear index of the cell of wrapped coordinates (wx, wy, wz), each in [0, dim): z fastest, so the cells
+    (wx, wy, wz), (wx, wy, wz + 1), ... are consecutive in cell_start."""
+    return (wx * g.dim_y + wy) * g.dim_z + wz
+
+
+@wp.func
 def cell_index(g: GridData, ix: int, iy: int, iz: int):
     """Linear index of the (wrapped) cell (ix, iy, iz)."""
-    return (wrap_index(ix, g.dim_x) * g.dim_y + wrap_index(iy, g.dim_y)) * g.dim_z + wrap_index(iz, g.dim_z)
+    return cell_linear(g, wrap_index(ix, g.dim_x), wrap_index(iy, g.dim_y), wrap_index(iz, g.dim_z))
 
 
 @wp.func

@@ -64,7 +64,8 @@ COMPACT_MIN = 50_000
 list of 16 slots on this project's 2-core CPU (BENCHMARKS.md 'The compact neighbour list', 2026-12-24), serial /
 two threads: the peer's settled 25 k bed 0.98 / 0.97x, the coarse study bed (62 k, bonded) 1.00 / 0.99x, a
 100 k bed 1.02 / 1.02x, the full-scale study bed (507 k, bonded) 1.02 / 1.05x, the peer's 500 k bed 1.05 /
-1.14x: what a sweep saves grows with the bed, against one load more a particle."""
+1.14x: what a sweep saves grows with the bed, against one load more a particle.  With the touching-first rows
+(fourth session) the 25 k bed gave compact 1.02x serial, 1.005x on two threads: the threshold kept."""
 
 
 def _empty_list(n, capacity, device, slot_major=False, compact=False):

@@ -1,7 +1,7 @@
 """The neighbour list: its build from the cell grid (tangential history carried over) and copies."""
 import warp as wp
 
-from ..broadphase import GridData, cell_coords, wrap_index
+from ..broadphase import GridData, cell_coords, cell_linear, wrap_index
 from .common import NeighborList, launch, nbr_row, nbr_slot
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
@@ -107,11 +107,12 @@ def build_neighbors_kernel(
             wx = wrap_index(ci[0] + dx, grid.dim_x)
             for dy in range(3):
                 for dz in range(runs):
-                    cell = (wx * grid.dim_y + wy[dy]) * grid.dim_z + wz[dz]
+                    cell = cell_linear(grid, wx, wy[dy], wz[dz])
                     for s in range(grid.cell_start[cell], grid.cell_start[cell + span]):
                         j = grid.sorted_ids[s]
                         e = x[j] - xi
-                        reach = ri + radius[j] + skin
+                        rsum = ri + radius[j]
+                        reach = rsum + skin
                         # the distance first (most candidates are out of reach: a branch the CPU predicts), then
                         # whether the row takes the pair (j > i: no order to predict); the root only where the
                         # squared distance allows it (float32 rounding moves |e|^2 by ~1e-7 relative): the same
@@ -121,7 +122,6 @@ def build_neighbors_kernel(
                             if half == 2:
                                 take = j != i and (slab[j] > slab[i] or (slab[j] == slab[i] and j > i))
                             d = wp.length(e)
-                            rsum = ri + radius[j]
                             if take and d < reach:
                                 touching = d < rsum
                                 if n_touch + n_far < cap:
