@@ -16,6 +16,7 @@ time the threads lose to each other running at once (shared caches and memory; o
 compute-bound kernel gains 1.98x from the second core, a streaming one 1.31x: thread_overlap.py).
 
     python benchmarks/thread_budget.py [--n 25000] [--threads 2] [--rounds 10] [--steps 200]
+    python benchmarks/thread_budget.py --bed benchmarks/liggghts/settled.data   # a settled bed, cells numbering
 """
 from __future__ import annotations
 
@@ -68,11 +69,15 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=10)
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--bed", default=None, help="a LIGGGHTS data file's bed (bench_bed.read_liggghts_data) instead "
+                    "of the lattice, numbered along its cells (the Solver's default numbering)")
     a = ap.parse_args(argv)
+    bed = bench_bed.read_liggghts_data(a.bed) if a.bed else None
     wp.init()
     runs = {}
     for label, threads in (("serial", None), ("1", 1), ("T", a.threads)):
-        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads, "lattice")
+        model, state, solver, contacts, _ = bench_bed.build(a.n, "cpu", False, None, None, threads,
+                                                              "cells" if bed else "lattice", bed)
         solver.advance(state, contacts, None, 30)
         solver.advance(state, contacts, None, a.steps)
         runs[label] = (model, state, solver, contacts)

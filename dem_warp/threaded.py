@@ -70,6 +70,7 @@ class SlabStep:
         rows = max(rows, 2 * self._rows)
         nw, npr = max(m.wall_data.count, 1), max(probes.count, 1)
         self.acc = accumulators(m.device, rows * nw, rows * npr)
+        self._acc_views = [a.numpy() for a in self.acc.values()]  # (CPU arrays: numpy views of their memory)
         self.walls = K.walls_with_sums(m.wall_data, self.acc)
         self.probes = probes_with_sums(probes, self.acc["moment_impulse"])
         self._rows, self._probes_of = rows, probes
@@ -174,6 +175,10 @@ class SlabStep:
             sums.append((probes.moment_impulse.numpy()[:npr],
                          self.acc["moment_impulse"].numpy()[: rows * npr].reshape(rows, npr, 3, 3), True))
         plan["sums"] = sums
+        for name in ("pre", "far", "post"):  # each list of recorded launches as its packed replays
+            plan[name] = K.replays(plan[name])
+        plan["tasks"] = [[K.replays(cmds) for cmds in per] for per in plan["tasks"]]
+        plan["integrate"] = [K.replays(cmds) for cmds in plan["integrate"]]
         self._plan = (key, (state, contacts, b, probes, halt, steps, self.walls, self.probes), plan)
         return sch, plan
 
@@ -188,13 +193,13 @@ class SlabStep:
                               "with Solver.contacts, or restore them with checkpoint.restore_contacts)")
         sch, plan = self.plan(solver, state, contacts, b, halt, steps)
         for c in plan["pre"]:
-            c.launch()
-        for a in self.acc.values():
-            a.zero_()  # (the particles' force sums: each thread zeroes its own, first in its run)
+            c()
+        for a in self._acc_views:
+            a.fill(0)  # (the particles' force sums: each thread zeroes its own, first in its run)
 
         def run(cmds):
             for c in cmds:
-                c.launch()
+                c()
 
         T, tasks, waits = self.threads, plan["tasks"], plan["waits"]
         if in_turn is not None:  # each segment of every thread's run, one segment after another (benchmarks)

@@ -330,10 +330,9 @@ def test_a_failing_even_segment_comes_back_as_its_error_and_no_thread_waits_for_
     waiter = next(t for t, w in enumerate(sch.waits) if w)
     failing = sch.waits[waiter][0]
 
-    class Boom:
-        def launch(self):
-            raise RuntimeError(f"even segment of thread {failing} failed")
-    plan["tasks"][failing][0] = [Boom()]
+    def boom():  # a replay (kernels.replays) that fails
+        raise RuntimeError(f"even segment of thread {failing} failed")
+    plan["tasks"][failing][0] = [boom]
     out = {}
 
     def step():

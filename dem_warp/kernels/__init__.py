@@ -17,7 +17,7 @@ Layout (see docs/architecture.md):
 from .bonds import bond_kernel, bonded_pair, launch_bonds
 from .common import (MOTION_FIXED, MOTION_FREE, MOTION_SINE, MOTION_VELOCITY, WALL_SUMS, Bodies, BondList,
                      NeighborList, Particles, Probes, Schedule, Sums, Walls, bodies, launch, launch_dim, nbr_slot,
-                     recording, schedule, sums, walls_with_sums)
+                     recording, replays, schedule, sums, walls_with_sums)
 from .forces import (ForceOptions, force_kernel_for, force_variant,
                      launch_forces, launch_zero_sums, options_from_environment, zero_sums_kernel)
 from .integrate import advance_time_kernel, integrate_kernel, kahan_add, launch_advance_time, launch_integrate
@@ -32,7 +32,7 @@ from . import bonds, common, forces, integrate, neighbors, probes, walls  # noqa
 MODULES = (common, walls, neighbors, probes, bonds, forces, integrate)
 """The Warp modules of the step, in load order (solver.load_kernels)."""
 
-__all__ = ["launch_dim", "WALL_SUMS", "walls_with_sums", "MODULES", "MOTION_FIXED", "MOTION_FREE", "MOTION_SINE", "MOTION_VELOCITY", "Bodies", "BondList", "NeighborList", "Particles", "Schedule", "Sums", "bodies", "schedule", "sums", "recording",
+__all__ = ["launch_dim", "WALL_SUMS", "walls_with_sums", "MODULES", "MOTION_FIXED", "MOTION_FREE", "MOTION_SINE", "MOTION_VELOCITY", "Bodies", "BondList", "NeighborList", "Particles", "Schedule", "Sums", "bodies", "schedule", "sums", "recording", "replays",
            "Probes", "Walls", "advance_time_kernel", "bond_kernel", "bonded_pair", "build_neighbors_kernel",
            "closest_point_triangle64", "copy_list_kernel", "ForceOptions", "force_kernel_for", "force_variant", "integrate_kernel", "kahan_add", "launch",
            "launch_advance_time", "launch_bonds", "launch_build_neighbors",

@@ -1,6 +1,8 @@
 """Shared data of the step kernels: the structs they take (particles, walls, neighbour list, bonds, probes),
 the motion codes and the named-argument launcher."""
 import contextlib
+import ctypes
+import functools
 import threading
 
 import warp as wp
@@ -47,16 +49,47 @@ _recording = threading.local()
 @contextlib.contextmanager
 def recording():
     """Within the block, :func:`launch` (every launcher's) records its launch instead of running it: yields the
-    list of ``wp.Launch`` objects, in call order, that ``cmd.launch()`` replays later with the arguments of the
-    moment of recording (arrays by their memory, scalars and structs by value) -- the threaded CPU step's
-    replacement for a captured graph, each replay ~13 us of Python instead of ~116 us packing the force kernel's arguments
-    (and holding the GIL) again.  Per thread; blocks nest."""
+    list of ``wp.Launch`` objects, in call order, that ``cmd.launch()`` (or :func:`replays`' callables) replays
+    later with the arguments of the moment of recording (arrays by their memory, scalars and structs by value) --
+    the threaded CPU step's replacement for a captured graph, each replay ~1 us of Python by :func:`replays`
+    (~13 us by ``cmd.launch()``) instead of ~116 us packing the force kernel's arguments (and holding the GIL)
+    again.  Per thread; blocks nest."""
     prev = getattr(_recording, "into", None)
     _recording.into = []
     try:
         yield _recording.into
     finally:
         _recording.into = prev
+
+
+@functools.lru_cache(maxsize=None)
+def _argument_block(fields: tuple):
+    """The ctypes structure of a CPU kernel's packed arguments, ``fields`` ((name, ctypes type), ...) in the
+    kernel's order (what Warp's CPU ``invoke`` builds and caches per kernel)."""
+    return type("ArgsStruct", (ctypes.Structure,), {"_fields_": list(fields)})
+
+
+def replays(cmds) -> list:
+    """Zero-argument callables that run the recorded launches ``cmds`` (:func:`recording`) in order.  A CPU
+    kernel's launch calls its compiled entry point with an argument block packed here, once: ``cmd.launch()``
+    fills a fresh block field by field on every call (Warp's CPU ``invoke``, ~11 us of Python holding the GIL
+    for the force kernel's 17 arguments), the packed block ~1 us; the same arguments, so the same bits.  Not
+    for launches made inside a CPU graph capture (the threaded step, their one user, runs uncaptured); any
+    launch but a plain CPU forward one (CUDA, a tiled launch) replays as ``cmd.launch``."""
+    out = []
+    for c in cmds:
+        call = c.launch
+        if c.device.is_cpu and not c.adjoint and c.block_dim <= 1:
+            params = c.params
+            fields = tuple((a.label, type(params[1 + k])) for k, a in enumerate(c.kernel.adj.args))
+            block = _argument_block(fields)()
+            for k, (name, _t) in enumerate(fields):
+                setattr(block, name, params[1 + k])
+
+            def call(forward=c.hooks.forward, bounds=ctypes.byref(params[0]), block=ctypes.byref(block), held=c):
+                forward(bounds, block)  # (held: the launch, and with it its arrays, lives as long as this)
+        out.append(call)
+    return out
 
 
 @wp.struct
