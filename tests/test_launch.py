@@ -127,10 +127,15 @@ def test_plates_plane_is_in_the_cpu_kernel_and_on_cuda_as_the_options_say():
             0, False, False, True, True, 3)
 
 
-def test_probes_change_no_particle_bit(device):
+@pytest.mark.parametrize("threads", [None, 2])
+def test_probes_change_no_particle_bit(device, threads):
     """Probes only read: the same bed with and without two probes (the force kernel's variants with and without
-    the probe sums, bonds and walls in both) gives every particle's x, v, omega and force bit for bit over 200
-    steps, while the probes did sum moments."""
+    the probe sums, bonds and walls in both; serial, and the slab layout's variant on two CPU threads) gives
+    every particle's x, v, omega and force bit for bit over 200 steps, while the probes did sum moments.  (With
+    the step's products contracted into fused multiply-adds, kernels.common.STEP_MODULE_OPTIONS, this fails
+    when the probes' sums reuse the lever product of the torque.)"""
+    if threads and wp.get_device(device).is_cuda:
+        pytest.skip("threads: a CPU option")
     import dem_warp as dw
     from dem_warp import geometry
     from helpers import builder
@@ -145,7 +150,7 @@ def test_probes_change_no_particle_bit(device):
             b.add_wall(dw.Wall(name, v, t, "s"))
         model = b.finalize(device)
         probes = K.make_probes([[0.02, 0.02, 0.01]], 0.01, model.particle_count, device) if with_probes else None
-        solver = dw.Solver(model, dt=2e-5, probes=probes)
+        solver = dw.Solver(model, dt=2e-5, probes=probes, threads=threads)
         state = model.state()
         c = solver.contacts(state)
         bonds = dw.Bonds.form(model, state, c, dw.bond_params(5e8, 5e8, 1e5, 1e5, 0.8 * R), contact_radius=1.05 * R)

@@ -9,11 +9,21 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # no adjoints: the cold compile is ~5x faster
 
-STEP_MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
-"""Module options of the step's kernels (forces, bonds, integration): no adjoints, and LLVM's -O3 on the CPU
-(Warp's CPU default is -O2; CUDA's is -O3 already).  The same bits as -O2 and the same cold compile time
-(the 25 k settled bed's x, v, omega, f after 300 steps, serial and two threads; the force kernel 1.46 s either
-way); the serial step 1.02-1.03x, two threads ~1.01-1.02x (BENCHMARKS.md, 'LLVM -O3 for the step's kernels')."""
+_CPU_FLAGS = "-march=native" if wp.config.cpu_compiler_flags is None else wp.config.cpu_compiler_flags
+STEP_MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3,
+                       "cpu_compiler_flags": _CPU_FLAGS + " -ffp-contract=fast"}
+"""Module options of the step's kernels (forces, bonds, integration): no adjoints; on the CPU LLVM's -O3
+(Warp's CPU default is -O2; CUDA's is -O3 already) and products and sums contracted into fused multiply-adds
+(``-ffp-contract=fast`` added to Warp's flags as they are at import; CUDA's compiler contracts by default).
+
+-O3: the same bits as -O2 and the same cold compile time; the serial step 1.02-1.03x (BENCHMARKS.md, 'LLVM -O3
+for the step's kernels').  Contraction: each fused product rounds once instead of twice, so the bits differ
+from the plain code; the serial step 1.05x at 25 k, 1.06x at 100 k (BENCHMARKS.md, 'Fused multiply-adds').
+Which products the compiler fuses depends on every use of them, so code one variant of the force kernel
+adds (the probes' sums, the contact loads) must not reuse a product the physics fuses, or that variant's
+particles part from the others' at float32 rounding: the probes' levers multiply the outer product after it
+(kernels.forces), and tests/test_launch.py (probes), tests/test_threads.py and tests/test_runner.py (contact
+loads) hold the variants to the same bits."""
 
 MOTION_FIXED = wp.constant(0)
 MOTION_SINE = wp.constant(1)

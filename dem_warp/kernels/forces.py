@@ -73,8 +73,8 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                 load += wp.length(fc)
             tq += wp.cross(li * n, ft)
             roll += rolling_torque_magnitude(pp.mu_r, fp, li)
-            if probe >= 0:
-                sig += wp.outer(li * n, fc)
+            if probe >= 0:  # (the lever applied after the outer product: li * n stays the torque's alone)
+                sig += wp.outer(n, fc) * li
             if half != 0:
                 wp.atomic_add(out.f, j, -fc)
                 wp.atomic_add(out.torque, j, wp.cross(lj * n, ft))
@@ -84,7 +84,7 @@ def pair_contacts(i: int, xi: wp.vec3, vi: wp.vec3, wi: wp.vec3, ri: float, mi: 
                 if any_probes != 0 and probes.count > 0:
                     pj = probes.particle_probe[j]
                     if pj >= 0:
-                        wp.atomic_add(probes.moment_impulse, row * probes.count + pj, wp.outer(lj * n, fc) * dt)
+                        wp.atomic_add(probes.moment_impulse, row * probes.count + pj, wp.outer(n, fc) * (lj * dt))
         else:
             nbr.shear[slot] = wp.vec3(0.0)
 
@@ -123,7 +123,7 @@ def wall_contact_at(i: int, w: int, hslot: int, p64: wp.vec3d, c64: wp.vec3d, vi
         tq += wp.cross(dist * n, ft)
         roll += rolling_torque_magnitude(pp.mu_r, fp, dist)
         if probe >= 0:
-            sig += wp.outer(dist * n, fc)
+            sig += wp.outer(n, fc) * dist
         # reaction on the wall, torque about its (moving) frame origin
         wr = row * walls.count + w
         wp.atomic_add(walls.force, wr, -fc)
