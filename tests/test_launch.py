@@ -28,6 +28,49 @@ def test_launch_refuses_missing_and_unknown_arguments(device):
         K.launch(_axpy, 4, device, a=1.0, x=x, y=x, z=x)
 
 
+@wp.struct
+class _Scaled:
+    x: wp.array(dtype=float)
+    k: float
+
+
+@wp.kernel(enable_backward=False)
+def _axpy_struct(a: float, p: _Scaled, y: wp.array(dtype=float)):
+    i = wp.tid()
+    y[i] = a * p.x[i] * p.k + y[i]
+
+
+def test_replays_run_a_recorded_launch_as_the_launch_itself(device):
+    """kernels.replays (the threaded step's packed replays): a recorded launch of a kernel with a scalar, a
+    struct and an array, replayed twice, gives what ``cmd.launch()`` and two eager launches give, y = 1 + 2 a k x
+    -- arrays by their memory (x written after the recording and the packing is read); a struct's fields as
+    they were when replays packed them (k changed after it is not seen)."""
+    x = wp.array(np.arange(4, dtype=np.float32), device=device)
+    p = _Scaled()
+    p.x, p.k = x, 3.0
+    ys = [wp.ones(4, dtype=float, device=device) for _ in range(3)]
+    with K.recording() as cmds:
+        K.launch(_axpy_struct, 4, device, a=2.0, p=p, y=ys[0])
+    with K.recording() as plain:
+        K.launch(_axpy_struct, 4, device, a=2.0, p=p, y=ys[1])
+    replay = K.replays(cmds)
+    assert len(cmds) == 1 and len(replay) == 1
+    x.assign(np.arange(4, dtype=np.float32) + 1.0)  # the array's memory: seen
+    for _ in range(2):
+        replay[0]()
+        plain[0].launch()
+        K.launch(_axpy_struct, 4, device, a=2.0, p=p, y=ys[2])
+    for y in ys[:2]:
+        np.testing.assert_array_equal(y.numpy(), ys[2].numpy())
+    expected = 1.0 + 2 * (2.0 * 3.0 * (np.arange(4) + 1.0))  # each launch rounds in float32: a few ulp
+    np.testing.assert_allclose(ys[0].numpy(), expected, rtol=4 * np.finfo(np.float32).eps)
+    if wp.get_device(device).is_cpu:  # CUDA's replays are cmd.launch itself
+        p.k = 100.0  # after the packing: not seen by the replay
+        before = ys[0].numpy().copy()
+        replay[0]()
+        np.testing.assert_array_equal(ys[0].numpy(), before + 2.0 * 3.0 * (np.arange(4) + 1.0))
+
+
 def test_force_kernel_launch_bounds_follow_the_environment():
     """DEM_WARP_FORCE_BLOCKS=N asks CUDA for N resident blocks of 256 (__launch_bounds__(256, N)) on the force
     kernel, for timing it on a card (benchmarks/gpu_session.sh bounds); unset, the measured fastest, 3; 0, no

@@ -83,9 +83,12 @@ def replays(cmds) -> list:
     """Zero-argument callables that run the recorded launches ``cmds`` (:func:`recording`) in order.  A CPU
     kernel's launch calls its compiled entry point with an argument block packed here, once: ``cmd.launch()``
     fills a fresh block field by field on every call (Warp's CPU ``invoke``, ~11 us of Python holding the GIL
-    for the force kernel's 17 arguments), the packed block ~1 us; the same arguments, so the same bits.  Not
-    for launches made inside a CPU graph capture (the threaded step, their one user, runs uncaptured); any
-    launch but a plain CPU forward one (CUDA, a tiled launch) replays as ``cmd.launch``."""
+    for the force kernel's 17 arguments), the packed block ~1 us; the same arguments, so the same bits.  The
+    arguments are those of the moment of packing: arrays by their memory, scalars and structs by value (a
+    struct's field changed after ``replays`` is not seen, where ``cmd.launch()`` would read it; the threaded
+    step packs right after recording and records afresh when anything recorded changes).  Not for launches
+    made inside a CPU graph capture (the threaded step, their one user, runs uncaptured); any launch but a
+    plain CPU forward one (CUDA, a tiled launch) replays as ``cmd.launch``."""
     out = []
     for c in cmds:
         call = c.launch
