@@ -60,8 +60,9 @@ _recording = threading.local()
 def recording():
     """Within the block, :func:`launch` (every launcher's) records its launch instead of running it: yields the
     list of ``wp.Launch`` objects, in call order, that ``cmd.launch()`` (or :func:`replays`' callables) replays
-    later with the arguments of the moment of recording (arrays by their memory, scalars and structs by value) --
-    the threaded CPU step's replacement for a captured graph, each replay ~1 us of Python by :func:`replays`
+    later: arrays by their memory, scalars by their value at recording, a struct by its fields at each
+    ``cmd.launch()`` (at packing, for :func:`replays`; the launchers make each launch's Schedule afresh, so
+    its values stay the recording's) -- the threaded CPU step's replacement for a captured graph, each replay ~1 us of Python by :func:`replays`
     (~13 us by ``cmd.launch()``) instead of ~116 us packing the force kernel's arguments (and holding the GIL)
     again.  Per thread; blocks nest."""
     prev = getattr(_recording, "into", None)
