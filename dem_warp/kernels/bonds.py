@@ -5,7 +5,7 @@ from ..laws.bond import BondParams, bond_broken, bond_increment
 from .common import (STEP_MODULE_OPTIONS, Bodies, BondList, Probes, Schedule, Sums, bodies, launch, schedule,
                      sums)
 
-wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints, -O3 on the CPU (kernels.common)
+wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints; -O3 and fused multiply-adds on the CPU (kernels.common)
 
 
 @wp.kernel

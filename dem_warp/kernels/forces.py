@@ -13,7 +13,7 @@ from .common import (STEP_MODULE_OPTIONS, Bodies, BondList, NeighborList, Partic
                      bodies, launch, nbr_row, schedule, sums)
 from .walls import closest_point_triangle64, plate_foot
 
-wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints, -O3 on the CPU (kernels.common)
+wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints; -O3 and fused multiply-adds on the CPU (kernels.common)
 
 
 @wp.func

@@ -3,7 +3,7 @@ import warp as wp
 
 from .common import STEP_MODULE_OPTIONS, Bodies, Particles, Schedule, Sums, bodies, launch, schedule, sums
 
-wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints, -O3 on the CPU (kernels.common)
+wp.set_module_options(STEP_MODULE_OPTIONS)  # no adjoints; -O3 and fused multiply-adds on the CPU (kernels.common)
 
 
 @wp.kernel
