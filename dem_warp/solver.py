@@ -190,7 +190,9 @@ class Solver:
         """Advance ``state`` by ``steps`` steps, in place; the same result as
         calling :meth:`step` that often.
 
-        With ``self.graph`` (the default) the steps run as captured graphs of
+        The threaded CPU step (``threads``) runs them by SlabStep.advance: its
+        recorded launches looked up once between rebuilds.  With
+        ``self.graph`` (the default elsewhere) the steps run as captured graphs of
         ``graph_unit`` steps -- each step's rebuild check a conditional node
         -- launched back to back (plus one graph for the remainder): no host
         synchronisation inside the block, one after it.  A rebuild inside a
@@ -200,6 +202,11 @@ class Solver:
         """
         steps = int(steps)
         if not self.graph or steps < 1:
+            if self.slab_step is not None and steps > 0:  # the threaded step: its plan looked up once a build
+                b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+                self.slab_step.advance(self, state, contacts, b, steps, self._no_halt, self._steps_dev,
+                                       rebuild=lambda: self.rebuild(state, contacts))
+                return
             for _ in range(steps):
                 self.step(state, contacts, bonds)
             return
@@ -291,7 +298,8 @@ def load_kernels(device, log=print):
         log(f"kernels: compiling for {dev.alias} (first use; ~15 s on a 2-core CPU, about a minute on a fresh GPU "
             f"machine; cached in {cache or 'the kernel cache'} after)")
     t = time.perf_counter()
-    for mod in (*K.MODULES, broadphase):
+    from . import crew
+    for mod in (*K.MODULES, broadphase, *((crew,) if dev.is_cpu else ())):  # (the crew's hand-offs: CPU only)
         wp.load_module(mod, device=dev)
     took = time.perf_counter() - t
     if took > 2.0:

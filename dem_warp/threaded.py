@@ -15,7 +15,6 @@ counter of steps done is passed in.
 """
 from __future__ import annotations
 
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -54,8 +53,8 @@ class SlabStep:
         self.threads = int(check_range("threads", threads, 1))
         self.pool = ThreadPoolExecutor(self.threads, thread_name_prefix="dem_warp-build")
         """The neighbour-list build's threads (Contacts.rebuild(pool=...))."""
-        self.crew = Crew(self.threads)  # the step's stages: task k always on worker k (dem_warp.crew)
-        self._even_done = [threading.Event() for _ in range(self.threads)]  # thread t's even segment has run
+        self.crew = Crew(self.threads, signals=self.threads)  # the step's stages: task k always on worker k;
+        # signal t: thread t's even segment has run (dem_warp.crew)
         self._key, self._rows, self._plan = None, 0, None
         self._probes_of = None  # the Solver's probes the slab rows' sums were made for
         self.reuse_launches = True
@@ -187,11 +186,28 @@ class SlabStep:
         counter of steps done (kernels.launch_advance_time).  ``in_turn(task, n)``: instead, each segment of the
         runs (zeroing + even, inner, boundary, integration) as a stage, its tasks task(0) .. task(n - 1) run by
         ``in_turn`` (benchmarks/thread_budget.py runs and times them one after another)."""
+        _check_half(contacts)
+        self._run(self.plan(solver, state, contacts, b, halt, steps)[1], in_turn)
+
+    def advance(self, solver, state, contacts, b, n: int, halt, steps, rebuild):
+        """``n`` steps (``launch`` each, then state.step_count + 1 and the rebuild check, as Solver.step), the plan
+        looked up once between rebuilds and the rebuild flag read through a view of its CPU array: ~20 us a step
+        of Python less than n calls of Solver.step.  ``rebuild()``: the Solver's rebuild of the list."""
+        done = 0
+        while done < n:
+            _check_half(contacts)
+            plan = self.plan(solver, state, contacts, b, halt, steps)[1]
+            flag = contacts.rebuild_flag.numpy()  # (a CPU array: a view of its memory)
+            while done < n:
+                self._run(plan)
+                done += 1
+                state.step_count += 1
+                if flag[0]:
+                    rebuild()
+                    break
+
+    def _run(self, plan, in_turn=None):
         fan_out = self.crew.fan_out  # task k on the crew's worker k every stage: the tasks fix the bits
-        if contacts.half != 2:
-            raise ConfigError("Contacts.half", contacts.half, "2 with threads (the slab layout: make the contacts "
-                              "with Solver.contacts, or restore them with checkpoint.restore_contacts)")
-        sch, plan = self.plan(solver, state, contacts, b, halt, steps)
         for c in plan["pre"]:
             c()
         for a in self._acc_views:
@@ -206,19 +222,17 @@ class SlabStep:
             for k in range(max(map(len, tasks))):
                 in_turn(lambda t: run(tasks[t][k] if k < len(tasks[t]) else ()), T)
         else:
-            done = self._even_done
-            for e in done:
-                e.clear()
+            signal, wait = self.crew.signal, self.crew.wait
 
             def task(t):
                 seg = tasks[t]
                 try:
                     run(seg[0])
                 finally:  # also after an error: no thread waits for ever (the error is raised after all end)
-                    done[t].set()
+                    signal(t)
                 run(seg[1])
                 for u in waits[t]:
-                    done[u].wait()
+                    wait(u)
                 for cmds in seg[2:]:
                     run(cmds)
             fan_out(task, T)
@@ -238,3 +252,9 @@ class SlabStep:
         """End the crew's workers and the build pool now (not when collected)."""
         self.crew.close()
         self.pool.shutdown(wait=False)
+
+
+def _check_half(contacts):
+    if contacts.half != 2:
+        raise ConfigError("Contacts.half", contacts.half, "2 with threads (the slab layout: make the contacts "
+                          "with Solver.contacts, or restore them with checkpoint.restore_contacts)")

@@ -531,6 +531,45 @@ def test_crew_runs_task_k_on_its_own_worker_every_stage_and_ends_its_workers():
     assert threading.active_count() == before - 2
 
 
+@pytest.mark.parametrize("spins", [True, False])
+def test_crew_signals_order_the_tasks_spinning_or_blocking(spins):
+    """dem_warp.crew's hand-offs, spinning natively or by events alone: in every stage a task that waits for
+    signal i starts its part only after signal i's giver has done what comes before the signal, and the caller
+    returns only after every task has ended -- over many stages, with the giver sometimes late (then the
+    waiter spins out its budget or blocks).  A crew of more threads than cores never spins."""
+    import time
+    from dem_warp.crew import Crew
+    crew = Crew(3, signals=3)
+    crew.spins = spins
+    assert crew.spins is spins
+    log = []
+
+    def stage(r):
+        def task(k):
+            if k == 0:
+                if r % 7 == 0:
+                    time.sleep(0.002)  # late: longer than the spin budget (~0.7 ms)
+                log.append((r, "0 before"))
+                crew.signal(0)
+            elif k == 1:
+                crew.wait(0)
+                log.append((r, "1 after 0"))
+                crew.signal(1)
+            else:
+                crew.wait(1)
+                crew.wait(0)
+                log.append((r, "2 after 1"))
+        return task
+    for r in range(60):
+        crew.fan_out(stage(r), 3)
+        assert log[-3:] == [(r, "0 before"), (r, "1 after 0"), (r, "2 after 1")], log[-3:]
+    crew.close()
+    import os
+    over = Crew(len(os.sched_getaffinity(0)) + 1)  # more threads than the process's cores: never spins
+    assert not over.spins
+    over.close()
+
+
 @pytest.mark.parametrize("threads,layout", [(None, "slab"), (2, "slab")])
 def test_contact_load_off_changes_no_motion_and_reads_zero(threads, layout):
     """Solver.contact_load = False skips the contact-load sums: every other array of the 300-step scene (bonds,
@@ -544,3 +583,26 @@ def test_contact_load_off_changes_no_motion_and_reads_zero(threads, layout):
         if k != "load":
             np.testing.assert_array_equal(np.asarray(lazy[k]), np.asarray(on[k]), err_msg=k)
     assert (lazy["load"] == 0).all() and (on["load"] > 0).mean() > 0.5
+
+
+def test_advance_on_threads_is_step_that_often_with_its_rebuilds():
+    """Solver.advance on the threaded step (SlabStep.advance: the plan looked up once between rebuilds, the
+    rebuild flag read through a view) gives the bits, step count and rebuilds of Solver.step called as often:
+    the bonded lattice falls freely under gravity, so the list is rebuilt within the 400 steps."""
+    runs = []
+    for by_advance in (True, False):
+        model, state, solver, c, bonds = _slab_bed(2)
+        state.v.assign(np.tile(np.array([[0.0, 0.0, -0.5]], np.float32), (model.particle_count, 1)))
+        if by_advance:
+            solver.advance(state, c, bonds, 150)
+            solver.advance(state, c, bonds, 250)
+        else:
+            for _ in range(400):
+                solver.step(state, c, bonds)
+        runs.append((state.x.numpy(), state.v.numpy(), state.omega.numpy(), state.step_count, c.rebuild_count))
+        solver.slab_step.close()
+    (xa, va, wa, na, ra), (xs, vs, ws, ns, rs) = runs
+    assert na == ns == 400 and ra == rs and ra >= 2, (na, ns, ra, rs)
+    np.testing.assert_array_equal(xa, xs)
+    np.testing.assert_array_equal(va, vs)
+    np.testing.assert_array_equal(wa, ws)
