@@ -85,7 +85,8 @@ def bed_order(x, order):
     if order == "random":  # the same bed, particles numbered at random: every gather out of spatial order
         return x[np.random.default_rng(0).permutation(len(x))]
     from dem_warp.broadphase import spatial_order
-    return x[spatial_order(x, 2.0 * R, order)]
+    from dem_warp.broadphase import default_slab_width
+    return x[spatial_order(x, 2.0 * R, order, layer=default_slab_width(R))]  # (as the library numbers a bed)
 
 
 def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice", bed=None):

@@ -20,6 +20,7 @@ import warp as wp
 from bench_bed import time_blocks
 from dem_warp import checkpoint
 from dem_warp.broadphase import spatial_order
+from dem_warp.broadphase import default_slab_width
 from dem_warp.factory import build_model
 from dem_warp.scene import load_scene
 from dem_warp.scenebuild import scene_bond_params
@@ -77,7 +78,7 @@ def main(argv=None):
         elif o == "shuffled":  # a bed built through the API in an arbitrary order (issue 39)
             order = np.random.default_rng(0).permutation(len(x))
         else:
-            order = spatial_order(x, 2.0 * float(r.max()), o)
+            order = spatial_order(x, 2.0 * float(r.max()), o, layer=default_slab_width(float(r.max())))
         gap = neighbour_gap(x, order, r)
         for t in a.threads:
             th = None if t == "0" else (t if t == "auto" else int(t))

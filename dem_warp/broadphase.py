@@ -245,14 +245,32 @@ class CellGrid:
         wp.launch(grid_sort_cells_kernel, dim=self._dim(c), inputs=[g, c, self.chunk], device=d)
 
 
-def spatial_order(x, cell_size: float, curve: str = "cells"):
+SLAB_MARGIN = 1.01
+"""Slab width / search radius of the threaded step's slabs (contacts.slab_width): the margin keeps a pair at
+the search radius within two neighbouring slabs whatever the rounding of x / width."""
+DEFAULT_SKIN = 0.4
+"""The neighbour list's skin when a Solver is given none, in units of the largest radius [-]."""
+
+
+def default_slab_width(radius_max: float) -> float:
+    """The threaded step's slab width at the default skin, SLAB_MARGIN (2 + DEFAULT_SKIN) R_max [m]: the
+    thickness of the layers the library's "cells" numbering takes along its slowest axis (spatial_order's
+    ``layer``), so that each slab holds one run of consecutive indices (BENCHMARKS.md 'The numbering's
+    layers are the slabs')."""
+    return SLAB_MARGIN * (2.0 + DEFAULT_SKIN) * float(radius_max)
+
+
+def spatial_order(x, cell_size: float, curve: str = "cells", layer: float | None = None):
     """A numbering of points ``x`` [m], shape [N, 3], that keeps neighbours close in memory: the
     permutation [N] (new index -> old index) that sorts them by the cell of ``cell_size`` [m] they lie in.
 
     ``curve``: "cells", the cells in row-major order with the longest axis of the points' extent slowest
-    (slabs across it -- the threaded CPU step's layout, contacts.slabs -- then hold consecutive indices) and
-    the shortest fastest; "morton", the cells along a Z-order curve; "layers", the layers of cells across the
-longest axis in turn (as "cells"), each layer's cells along a 2-D Z-order curve.  The sort is stable: points of one cell
+    and the shortest fastest; "morton", the cells along a Z-order curve; "layers", the layers across the
+    longest axis in turn (as "cells"), each layer's cells along a 2-D Z-order curve.  ``layer`` [m] (default
+    ``cell_size``): for "cells" and "layers", the thickness of the layers along the slowest axis, from the
+    points' lowest position -- default_slab_width, as the library's numberings take it, makes each
+    slab of the threaded CPU step (contacts.slabs: layers of that width from the lowest position, across the
+    axis its numbering runs along) one run of consecutive indices.  The sort is stable: points of one cell
     keep their relative order, so the numbering is a function of x alone.  Done on the host (numpy)."""
     import numpy as np
 
@@ -263,9 +281,14 @@ longest axis in turn (as "cells"), each layer's cells along a 2-D Z-order curve.
         raise ConfigError("spatial_order.cell_size", cell_size, "must be > 0 m")
     if len(x) == 0:
         return np.zeros(0, np.int64)
+    if layer is not None and not layer > 0.0:
+        raise ConfigError("spatial_order.layer", layer, "must be > 0 m")
     c = np.floor((x - x.min(0)) / cell_size).astype(np.int64)
     axes = np.argsort(-(x.max(0) - x.min(0)), kind="stable")  # longest first: slowest
     c = c[:, axes]
+    if layer is not None and curve != "morton":
+        a = axes[0]
+        c[:, 0] = np.floor((x[:, a] - x[:, a].min()) / layer).astype(np.int64)
     if curve == "cells":
         dims = c.max(0) + 1
         key = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]

@@ -22,14 +22,9 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
-from .broadphase import CellGrid
+from .broadphase import SLAB_MARGIN, CellGrid
 from .errors import ConfigError
 from .model import Model, State
-
-
-SLAB_MARGIN = 1.01
-"""Slab width / search radius: the margin keeps a pair at the search radius within two neighbouring slabs
-whatever the rounding of x / width."""
 
 
 def slab_width(model: Model, skin: float) -> float:

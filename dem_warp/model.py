@@ -31,7 +31,7 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
-from .broadphase import spatial_order
+from .broadphase import default_slab_width, spatial_order
 from .errors import ConfigError, check_range
 from .laws.normal import PairParams
 from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
@@ -44,16 +44,19 @@ PARTICLE_ORDERS = ("cells", "morton", "layers", "given")
 def particle_numbering(x, radius, order: str) -> np.ndarray:
     """The solver's numbering of particles at ``x`` [m], shape [N, 3], radii ``radius`` [m], shape [N]: the
     permutation [N] (solver row -> caller id).  "given": the identity; "morton" / "cells" / "layers": by the cell of
-    2 max(radius) each lies in (broadphase.spatial_order), the points of one cell by position (x, then y,
-    then z), so that the numbering is a function of the positions alone, whatever order they were given in
-    (tests/test_numbering.py)."""
+    2 max(radius) each lies in (broadphase.spatial_order; "cells" and "layers" in layers of
+    broadphase.default_slab_width along their slowest axis: the threaded step's slabs at the default skin), the
+    points of one cell by position (x, then y, then z), so that the numbering is a function of the positions
+    alone, whatever order they were given in (tests/test_numbering.py)."""
     if order not in PARTICLE_ORDERS:
         raise ConfigError("finalize.order", order, "one of " + ", ".join(repr(o) for o in PARTICLE_ORDERS))
     x = np.asarray(x, np.float64)
     if order == "given" or len(x) < 2:
         return np.arange(len(x), dtype=np.int64)
     by_position = np.lexsort((x[:, 2], x[:, 1], x[:, 0]))
-    return by_position[spatial_order(x[by_position], 2.0 * float(np.max(radius)), order)].astype(np.int64)
+    r_max = float(np.max(radius))
+    return by_position[spatial_order(x[by_position], 2.0 * r_max, order,
+                                     layer=default_slab_width(r_max))].astype(np.int64)
 
 
 @dataclass

@@ -19,6 +19,7 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
+from .broadphase import DEFAULT_SKIN
 from .contacts import Contacts
 from .errors import ConfigError, check_range
 from .bonds import Bonds, bond_time_step_bound, unstable_dt_warning
@@ -58,7 +59,7 @@ class Solver:
 
     dt [s]: time step; must not exceed the Rayleigh time step of the
     particles (and, with bonds, the bond's oscillation bound).
-    skin [m]: Verlet skin (default 0.4 x the largest radius).
+    skin [m]: Verlet skin (default broadphase.DEFAULT_SKIN = 0.4 x the largest radius).
     damping: Cundall local damping for quasi-static relaxation (0 = none).
     """
 
@@ -81,7 +82,7 @@ class Solver:
         if dt > dt_r:
             raise ConfigError("dt", dt, f"must not exceed the Rayleigh time step {dt_r:.4g} s of these particles")
         self.dt = float(dt)
-        self.skin = 0.4 * model.radius_max if skin is None else check_range("skin", skin, 0.0, lo_open=True)
+        self.skin = DEFAULT_SKIN * model.radius_max if skin is None else check_range("skin", skin, 0.0, lo_open=True)
         self.damping = check_range("damping", damping, 0.0, 1.0, hi_open=True)
         self.neighbor_capacity = int(neighbor_capacity)
         self.probes = probes if probes is not None else _no_probes(model.device)

@@ -313,7 +313,8 @@ def test_prepare_numbers_the_bed_along_its_cells(tmp_path):
     assert tiny(tmp_path, ["prepare.order=fill"]).settle_key() == cfg.settle_key()  # one settled stage for all
     stage, _ = checkpoint.load(settled_path(cfg))
     xs, rs = np.asarray(stage["x"], float), np.asarray(stage["radius"], float)
-    perms = {o: spatial_order(xs, 2.0 * rs.max(), o) for o in ("cells", "morton")}
+    from dem_warp.broadphase import default_slab_width  # (the cells' slowest axis in layers of the default slabs)
+    perms = {o: spatial_order(xs, 2.0 * rs.max(), o, layer=default_slab_width(rs.max())) for o in ("cells", "morton")}
     assert not np.array_equal(perms["morton"], np.arange(len(xs)))
     r = cfg.soil.radius
     for order, p in (("fill", np.arange(len(xs))), *perms.items()):

@@ -65,6 +65,30 @@ def test_numbering_is_a_function_of_the_positions():
         particle_numbering(x, r, "hilbert")
 
 
+@pytest.mark.parametrize("order", ["cells", "layers"])
+def test_the_numbering_makes_each_slab_one_run_of_indices(order):
+    """The "cells" and "layers" numberings take their slowest axis in layers of broadphase.default_slab_width
+    from the lowest position -- the threaded step's slabs at the default skin (contacts.slabs) -- so every slab
+    of a bed given in random order holds consecutive indices: the schedule's particles in slab order are the
+    identity (slab-wise memory order; BENCHMARKS.md 'The numbering's layers are the slabs').  Morton's curve
+    does not, nor a numbering in layers of 2 R_max (the cells' size)."""
+    from dem_warp.broadphase import spatial_order
+    x, r = _cloud(1000, seed=4)
+    x = x * np.array([3.0, 1.0, 1.0])  # longest along x
+    p = np.random.default_rng(1).permutation(len(x))
+    for numbering, runs in ((order, True), ("morton", False)):
+        model = _model(x[p], r[p], "cpu", order=numbering)
+        solver = dw.Solver(model, dt=2e-5, threads=2)
+        c = solver.contacts(model.state())
+        sch = solver.slab_step.schedule(c, solver._no_bonds, solver.probes)[0]
+        assert sch.slab_count >= 8 and c.slab_axis == 0
+        assert np.array_equal(sch.by_slab, np.arange(model.particle_count)) == runs, numbering
+        solver.slab_step.close()
+    cells = spatial_order(x, 2.0 * r.max(), "cells")  # layers of the cells' size: slabs straddle them
+    sl = np.floor((x[cells, 0] - x[:, 0].min()) / dw.contacts.slab_width(model, solver.skin)).astype(int)
+    assert np.any(np.diff(sl) < 0)
+
+
 def test_reads_and_writes_take_the_callers_ids(device):
     """A shuffled bed is renumbered (particle_id a permutation, not the identity), yet State.read gives the
     positions as given (float32 of them, bit for bit), to_caller(to_solver(a)) == a, and State.write puts
