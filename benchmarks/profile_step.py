@@ -58,11 +58,19 @@ def kernel_times(solver, state, contacts, bonds, steps, threads=0):
             return timed
         timed, timed_cmd = timer(real, lambda k: k), timer(real_cmd, lambda cmd: cmd.kernel)
         wp.launch, wp.Launch.launch = timed, timed_cmd
+        from dem_warp.kernels import common
+        slab = solver.slab_step
+        common.PACKED_REPLAYS = False  # the threaded step's replays through cmd.launch, timed (its plan afresh)
+        if slab is not None:
+            slab._plan = None
         try:
             for _ in range(steps):
                 solver.step(state, contacts, bonds)
         finally:
             wp.launch, wp.Launch.launch = real, real_cmd
+            common.PACKED_REPLAYS = True
+            if slab is not None:
+                slab._plan = None
     return per, (time.perf_counter() - t0) / steps * 1e3
 
 

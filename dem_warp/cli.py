@@ -30,7 +30,7 @@ def _scene_args(p):
     p.add_argument("--threads", type=_threads, default="auto",
                    help="CPU threads of each step: auto (default: every core for beds of 10 k particles or more, "
                         "the serial step below), N (the coloured slab layout: bit-identical for any N), or 0 "
-                        "(the serial step); on 2 cores 1.7-1.9x the serial step at 25-500 k particles (BENCHMARKS.md)")
+                        "(the serial step); on 2 cores 1.8-1.9x the serial step at 25-500 k particles (BENCHMARKS.md)")
 
 
 def _threads(text: str):

@@ -188,7 +188,8 @@ class PrepareConfig:
     """Speed of the plate towards the layer while pressing [m/s]."""
     order: str = "cells"
     """How the 0-moment state numbers its particles: "cells", the default, by their cells (2 R_max) row by row,
-    the longest axis slowest (broadphase.spatial_order), so that neighbours lie close in memory and the threaded
+    the longest axis slowest in layers of the default slab width (broadphase.spatial_order,
+    default_slab_width), so that neighbours lie close in memory and the threaded
     CPU step's slabs are index ranges -- the settled bed is renumbered before the relaxation and the bonding;
     "morton", the cells along a Z-order curve (the default before 2026-12-24); "layers", the layers across
     the longest axis, each along a 2-D Z-order curve; "fill", the order they were filled in.  Changes only the numbering

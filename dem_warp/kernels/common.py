@@ -80,6 +80,11 @@ def _argument_block(fields: tuple):
     return type("ArgsStruct", (ctypes.Structure,), {"_fields_": list(fields)})
 
 
+PACKED_REPLAYS = True
+"""False: :func:`replays` gives each launch's own ``cmd.launch`` (benchmarks/profile_step.py times each launch
+of the threaded step through it)."""
+
+
 def replays(cmds) -> list:
     """Zero-argument callables that run the recorded launches ``cmds`` (:func:`recording`) in order.  A CPU
     kernel's launch calls its compiled entry point with an argument block packed here, once: ``cmd.launch()``
@@ -93,7 +98,7 @@ def replays(cmds) -> list:
     out = []
     for c in cmds:
         call = c.launch
-        if c.device.is_cpu and not c.adjoint and c.block_dim <= 1:
+        if PACKED_REPLAYS and c.device.is_cpu and not c.adjoint and c.block_dim <= 1:
             params = c.params
             fields = tuple((a.label, type(params[1 + k])) for k, a in enumerate(c.kernel.adj.args))
             block = _argument_block(fields)()
