@@ -59,12 +59,18 @@ def bare(stages: int, rows: list):
     crew.close()
 
 
-def step(bed_path: str, stages: int, rows: list):
+def two_threads(bed_path: str, warmup: int):
+    """The bed of ``bed_path`` (a LIGGGHTS data file) on the slab step's two threads, ``warmup`` steps done:
+    (model, state, solver, contacts)."""
     sys.path.insert(0, "benchmarks")
     import bench_bed
-    bed = bench_bed.read_liggghts_data(bed_path)
-    m, s, so, c, b = bench_bed.build(0, "cpu", False, None, None, 2, "cells", bed)
-    so.advance(s, c, None, 30)
+    m, s, so, c, _ = bench_bed.build(0, "cpu", False, None, None, 2, "cells", bench_bed.read_liggghts_data(bed_path))
+    so.advance(s, c, None, warmup)
+    return m, s, so, c
+
+
+def step(bed_path: str, stages: int, rows: list):
+    m, s, so, c = two_threads(bed_path, 30)
     st = so.slab_step
     crew = st.crew
     for spins in (True, False, True, False):
@@ -99,11 +105,7 @@ def step(bed_path: str, stages: int, rows: list):
 
 
 def ab(bed_path: str, rounds: int, block: int):
-    sys.path.insert(0, "benchmarks")
-    import bench_bed
-    bed = bench_bed.read_liggghts_data(bed_path)
-    m, s, so, c, b = bench_bed.build(0, "cpu", False, None, None, 2, "cells", bed)
-    so.advance(s, c, None, 50)
+    m, s, so, c = two_threads(bed_path, 50)
     crew = so.slab_step.crew
     res = {False: [], True: []}
     for r in range(rounds):
