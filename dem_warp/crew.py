@@ -10,7 +10,8 @@ between cores and their caches -- from stage to stage; a crew keeps task k on it
 Each hand-off (a stage's start, a thread's end, a signal such as the slab step's "my even work is done") is
 a counter in a small CPU array, stored with release order by a one-thread Warp kernel and awaited by another
 that spins on it with acquire order -- both native code, run without the GIL -- for at most ``SPIN`` turns
-before the waiter blocks on a ``threading.Event`` the signaller also sets.  A blocked thread is woken by the
+before the waiter blocks on a ``threading.Event`` the signaller also sets; a wait inside a stage that spins out
+stops the crew's spinning for ``BACKOFF`` stages (the cores are likely shared with other work).  A blocked thread is woken by the
 kernel's scheduler, ~30 us on this project's 2-core VM; a spinning one sees the store within a few hundred
 nanoseconds (``benchmarks/handoff.py``: a round trip 2.6-3.7 us spinning against ~62 us by events).  Waiters
 spin only while the crew has no more threads than the process has cores (``Crew.spins``); else they block at
@@ -36,10 +37,14 @@ from .kernels.common import replays
 
 wp.set_module_options({"enable_backward": False})
 
-SPIN = 20000
-"""Turns (each a CPU ``pause``) a waiter spins before it blocks: ~0.7 ms on this project's 2-core VM (35 ns a
+SPIN = 8000
+"""Turns (each a CPU ``pause``) a waiter spins before it blocks: ~0.28 ms on this project's 2-core VM (35 ns a
 turn), more than the Python between two stages of the slab step (~0.05-0.1 ms), less than a neighbour-list
 rebuild."""
+BACKOFF = 32
+"""Stages without spinning after a spin that ran out: a waiter that spins out its budget is taken as a sign
+that the cores are shared (another process's threads, more threads than cores), where spinning takes the core
+the awaited thread needs (BENCHMARKS.md 'Hand-offs by native spin-waits': 0.69x with CI running beside)."""
 LINGER = 100
 """Turns a waiter spins on after its signal came, before it returns to Python (~3.5 us here): the signaller
 runs ~1-2 us of Python after its store before its next native call releases the GIL, and a waiter that asks
@@ -104,6 +109,11 @@ def store_spin_kernel(flags: wp.array(dtype=wp.int64), slot: int, value_slot: in
     _spin_until(flags, wait_slot, target_slot, spin_slot, linger_slot)
 
 
+SPIN_AT, BACKOFF_AT, NO_LINGER_AT, LINGER_AT, STAGE_AT, _SLOTS = range(6)
+"""A crew's flags: its spin budget (SPIN or 0), the stage before which it does not spin, 0 and LINGER (the
+linger turns of a wait), the stage number; its counters from _SLOTS on."""
+
+
 def _cores() -> int:
     try:
         return len(os.sched_getaffinity(0))
@@ -119,18 +129,16 @@ class Crew:
         self.size = int(size)
         self.signals = int(signals)
         n = self.size
-        # slots: GO[k], DONE[k] (k < n), SIG[i] (i < signals), the stage number, the spin budget, the linger
-        # turns (0 and LINGER), then each worker's next stage (its go target)
-        self._go, self._done, self._sig = 0, n, 2 * n
-        self._stage_slot = 2 * n + self.signals
-        spin = self._spin_slot = self._stage_slot + 1
-        self._linger_slot = self._spin_slot + 1
-        self._mine = self._linger_slot + 2
+        # slots (_SLOTS, then): GO[k], DONE[k] (k < n), SIG[i] (i < signals), each worker's next stage (its go
+        # target)
+        self._go, self._done, self._sig = _SLOTS, _SLOTS + n, _SLOTS + 2 * n
+        self._stage_slot, self._spin_slot, self._backoff_slot = STAGE_AT, SPIN_AT, BACKOFF_AT
+        spin, no_linger, linger = SPIN_AT, NO_LINGER_AT, LINGER_AT
+        self._mine = _SLOTS + 2 * n + self.signals
         self._flags = wp.zeros(self._mine + n, dtype=wp.int64, device="cpu")
         self._view = self._flags.numpy()
-        self._view[self._linger_slot + 1] = LINGER
+        self._view[LINGER_AT] = LINGER
         self.spins = self.size <= _cores()
-        no_linger, linger = self._linger_slot, self._linger_slot + 1
         rec = lambda kernel, *a: wp.launch(kernel, 1, inputs=[self._flags, *a], device="cpu", record_cmd=True)
         # main: go to worker k (from the stage number) and its end awaited; a worker: its go awaited (its target
         # in its own slot), its end then the next go in one call; signal i given and awaited
@@ -156,13 +164,16 @@ class Crew:
 
     @property
     def spins(self) -> bool:
-        """Whether waiters spin (SPIN turns) before blocking; by default while the crew has no more threads than
-        the process has cores.  False: every wait blocks on its event at once (the hand-off by events alone)."""
-        return bool(self._view[self._spin_slot])
+        """Whether waiters may spin (SPIN turns) before blocking; by default while the crew has no more threads
+        than the process has cores.  Spinning pauses for BACKOFF stages after a spin that ran out.  False:
+        every wait blocks on its event at once (the hand-off by events alone)."""
+        return self._wanted
 
     @spins.setter
     def spins(self, on: bool):
+        self._wanted = bool(on)
         self._view[self._spin_slot] = SPIN if on else 0
+        self._view[self._backoff_slot] = 0
 
     def fan_out(self, task, n: int):
         """task(0), ..., task(n - 1) at once (n <= size): 0 on the calling thread, k on worker k (the other
@@ -179,7 +190,10 @@ class Crew:
         for k in range(1, self.size):
             self._done_ev[k].clear()
         self._stage += 1
-        self._view[self._stage_slot] = self._stage  # (read by the workers after their go: the store orders it)
+        view = self._view
+        view[self._stage_slot] = self._stage  # (read by the workers after their go: the store orders it)
+        if self._wanted and not view[self._spin_slot] and self._stage >= view[self._backoff_slot]:
+            view[self._spin_slot] = SPIN  # (the backoff over)
         first = self._view[self._spin_slot] != 0  # the events before the stores while waiters spin (_until)
         for k in range(1, self.size):
             if first:
@@ -191,7 +205,7 @@ class Crew:
             task(0)
         finally:
             for k in range(1, self.size):
-                _until(self._view, self._await_done[k], self._done + k, self._stage, self._done_ev[k])
+                _until(self._view, self._await_done[k], self._done + k, self._stage, self._done_ev[k], self._stage)
             errors, s.task, s.errors = s.errors, None, None
         for e in errors[1:]:
             if e is not None:
@@ -208,22 +222,26 @@ class Crew:
 
     def wait(self, i: int):
         """Inside a task: return once signal ``i`` of this stage has been given."""
-        _until(self._view, self._await_sig[i], self._sig + i, self._stage, self._sig_ev[i])
+        _until(self._view, self._await_sig[i], self._sig + i, self._stage, self._sig_ev[i], self._stage)
 
     def close(self):
         """End the workers (idempotent)."""
         self._finalizer()
 
 
-def _until(view, spin, slot: int, target: int, event: threading.Event):
+def _until(view, spin, slot: int, target: int, event: threading.Event, stage: int | None):
     """Until view[slot] >= target: spinning natively (``spin``, a spin_kernel replay: its budget may be 0),
     else blocked on ``event``.  While waiters spin, a signaller sets the event just before its store (its
     Python after the store, before its next native call, is then shortest: a waiter that finds the GIL held
     sleeps ~30 us), so a waiter the event wakes spins on for the store; without spins the store comes first.
-    (A waiter that still finds no store sleeps a moment, releasing the GIL the signaller needs.)"""
+    (A waiter that still finds no store sleeps a moment, releasing the GIL the signaller needs.)  A spin that
+    runs out stops the crew's spinning until stage ``stage`` + BACKOFF (Crew.spins) -- but a worker's wait for
+    its next go (``stage`` None), which runs out whenever the caller does other work between stages."""
     if view[slot] >= target:
         return
     spin()
+    if view[slot] < target and view[SPIN_AT] and stage is not None:
+        view[SPIN_AT], view[BACKOFF_AT] = 0, stage + BACKOFF
     while view[slot] < target:
         event.wait()
         spin()
@@ -249,7 +267,7 @@ def _work(crew, state: _Shared, k: int):
         view[mine] = stage
         await_go()
         while True:
-            _until(view, await_go, go, stage, go_ev)
+            _until(view, await_go, go, stage, go_ev, None)
             go_ev.clear()
             if state.closed:
                 return

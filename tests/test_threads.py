@@ -606,3 +606,35 @@ def test_advance_on_threads_is_step_that_often_with_its_rebuilds():
     np.testing.assert_array_equal(xa, xs)
     np.testing.assert_array_equal(va, vs)
     np.testing.assert_array_equal(wa, ws)
+
+
+def test_a_spin_that_runs_out_pauses_the_crews_spinning():
+    """dem_warp.crew: a wait inside a stage whose spin runs out (its signal later than SPIN turns, as when
+    another process holds the core the signaller needs) stops the crew's spinning until BACKOFF stages later,
+    and still returns once the signal comes (by the event); a worker's wait for its next go (stage None) runs out
+    whenever the caller is busy elsewhere and changes nothing; a stage at or past the backoff starts spinning
+    again.  (The spin itself is stubbed: it returns at once, as one that ran out.)"""
+    import threading
+    import numpy as np
+    from dem_warp import crew as C
+    view = np.zeros(C._SLOTS + 1, np.int64)
+    slot = C._SLOTS
+    for stage, paused in ((7, True), (None, False)):
+        view[C.SPIN_AT], view[C.BACKOFF_AT], view[slot] = C.SPIN, 0, 0
+        event = threading.Event()
+
+        def late():  # the signaller: its store, then its event
+            view[slot] = 1
+            event.set()
+        threading.Timer(0.01, late).start()
+        C._until(view, lambda: None, slot, 1, event, stage)
+        assert view[slot] == 1
+        assert (view[C.SPIN_AT], view[C.BACKOFF_AT]) == ((0, 7 + C.BACKOFF) if paused else (C.SPIN, 0))
+    crew = C.Crew(2, signals=1)
+    crew.spins = True
+    seen = []
+    crew._view[C.SPIN_AT], crew._view[C.BACKOFF_AT] = 0, crew._stage + 2  # paused until two stages on
+    for _ in range(2):
+        crew.fan_out(lambda k: seen.append(int(crew._view[C.SPIN_AT])) if k == 0 else None, 2)
+    assert seen == [0, C.SPIN] and crew.spins
+    crew.close()
