@@ -548,7 +548,7 @@ def test_crew_signals_order_the_tasks_spinning_or_blocking(spins):
         def task(k):
             if k == 0:
                 if r % 7 == 0:
-                    time.sleep(0.002)  # late: longer than the spin budget (~0.7 ms)
+                    time.sleep(0.002)  # late: longer than the spin budget (~0.3 ms)
                 log.append((r, "0 before"))
                 crew.signal(0)
             elif k == 1:
