@@ -42,9 +42,12 @@ SPIN = 8000
 turn), more than the Python between two stages of the slab step (~0.05-0.1 ms), less than a neighbour-list
 rebuild."""
 BACKOFF = 32
-"""Stages without spinning after a spin that ran out: a waiter that spins out its budget is taken as a sign
-that the cores are shared (another process's threads, more threads than cores), where spinning takes the core
-the awaited thread needs (BENCHMARKS.md 'Hand-offs by native spin-waits': 0.69x with CI running beside)."""
+"""Stages without spinning once spins run out often: a waiter that spins out its budget again and again is
+taken as a sign that the cores are shared (another process's threads, more threads than cores), where spinning
+takes the core the awaited thread needs (BENCHMARKS.md 'Hand-offs by native spin-waits': 0.69x with CI running
+beside).  "Often": each wait inside a stage that runs out adds STRIKE to a tally, each that does not takes 1
+off, and the tally reaching 3 STRIKE pauses the spinning (a calm 25 k step runs out ~1 wait in 40)."""
+STRIKE = 10
 LINGER = 100
 """Turns a waiter spins on after its signal came, before it returns to Python (~3.5 us here): the signaller
 runs ~1-2 us of Python after its store before its next native call releases the GIL, and a waiter that asks
@@ -109,9 +112,9 @@ def store_spin_kernel(flags: wp.array(dtype=wp.int64), slot: int, value_slot: in
     _spin_until(flags, wait_slot, target_slot, spin_slot, linger_slot)
 
 
-SPIN_AT, BACKOFF_AT, NO_LINGER_AT, LINGER_AT, STAGE_AT, _SLOTS = range(6)
+SPIN_AT, BACKOFF_AT, NO_LINGER_AT, LINGER_AT, STAGE_AT, TALLY_AT, _SLOTS = range(7)
 """A crew's flags: its spin budget (SPIN or 0), the stage before which it does not spin, 0 and LINGER (the
-linger turns of a wait), the stage number; its counters from _SLOTS on."""
+linger turns of a wait), the stage number, the tally of spins run out (BACKOFF); its counters from _SLOTS on."""
 
 
 def _cores() -> int:
@@ -235,13 +238,19 @@ def _until(view, spin, slot: int, target: int, event: threading.Event, stage: in
     Python after the store, before its next native call, is then shortest: a waiter that finds the GIL held
     sleeps ~30 us), so a waiter the event wakes spins on for the store; without spins the store comes first.
     (A waiter that still finds no store sleeps a moment, releasing the GIL the signaller needs.)  A spin that
-    runs out stops the crew's spinning until stage ``stage`` + BACKOFF (Crew.spins) -- but a worker's wait for
-    its next go (``stage`` None), which runs out whenever the caller does other work between stages."""
+    runs out counts toward pausing the crew's spinning until stage ``stage`` + BACKOFF (BACKOFF, Crew.spins) --
+    but a worker's wait for its next go (``stage`` None), which runs out whenever the caller does other work
+    between stages."""
     if view[slot] >= target:
         return
     spin()
-    if view[slot] < target and view[SPIN_AT] and stage is not None:
-        view[SPIN_AT], view[BACKOFF_AT] = 0, stage + BACKOFF
+    if stage is not None and view[SPIN_AT]:
+        if view[slot] >= target:
+            view[TALLY_AT] = max(0, view[TALLY_AT] - 1)
+        else:
+            view[TALLY_AT] += STRIKE
+            if view[TALLY_AT] >= 3 * STRIKE:
+                view[SPIN_AT], view[BACKOFF_AT], view[TALLY_AT] = 0, stage + BACKOFF, 0
     while view[slot] < target:
         event.wait()
         spin()

@@ -609,26 +609,39 @@ def test_advance_on_threads_is_step_that_often_with_its_rebuilds():
 
 
 def test_a_spin_that_runs_out_pauses_the_crews_spinning():
-    """dem_warp.crew: a wait inside a stage whose spin runs out (its signal later than SPIN turns, as when
-    another process holds the core the signaller needs) stops the crew's spinning until BACKOFF stages later,
-    and still returns once the signal comes (by the event); a worker's wait for its next go (stage None) runs out
-    whenever the caller is busy elsewhere and changes nothing; a stage at or past the backoff starts spinning
-    again.  (The spin itself is stubbed: it returns at once, as one that ran out.)"""
+    """dem_warp.crew: waits inside a stage whose spins run out (their signal later than SPIN turns, as when
+    another process holds the core the signaller needs) add STRIKE each to a tally, waits that do not take 1
+    off; at 3 STRIKE the crew stops spinning until BACKOFF stages later.  Each wait still returns once its signal
+    comes (by the event); a worker's wait for its next go (stage None) runs out whenever the caller is busy
+    elsewhere and counts for nothing; a stage at or past the backoff starts spinning again.  (The spin itself is
+    stubbed: it returns at once, as one that ran out, or after the store, as one that did not.)"""
     import threading
     import numpy as np
     from dem_warp import crew as C
     view = np.zeros(C._SLOTS + 1, np.int64)
     slot = C._SLOTS
-    for stage, paused in ((7, True), (None, False)):
-        view[C.SPIN_AT], view[C.BACKOFF_AT], view[slot] = C.SPIN, 0, 0
+
+    def wait(stage, late):
+        view[slot] = 0
         event = threading.Event()
 
-        def late():  # the signaller: its store, then its event
+        def store():  # the signaller: its store, then its event
             view[slot] = 1
             event.set()
-        threading.Timer(0.01, late).start()
-        C._until(view, lambda: None, slot, 1, event, stage)
+        if late:
+            threading.Timer(0.005, store).start()
+        C._until(view, (lambda: None) if late else store, slot, 1, event, stage)
         assert view[slot] == 1
+    for stage in (7, None):
+        view[C.SPIN_AT], view[C.BACKOFF_AT], view[C.TALLY_AT] = C.SPIN, 0, 0
+        wait(stage, True)
+        wait(stage, True)
+        assert view[C.TALLY_AT] == (2 * C.STRIKE if stage else 0) and view[C.SPIN_AT] == C.SPIN
+        wait(stage, False)  # in time: one off the tally
+        assert view[C.TALLY_AT] == (2 * C.STRIKE - 1 if stage else 0)
+        wait(stage, True)
+        wait(stage, True)
+        paused = stage is not None
         assert (view[C.SPIN_AT], view[C.BACKOFF_AT]) == ((0, 7 + C.BACKOFF) if paused else (C.SPIN, 0))
     crew = C.Crew(2, signals=1)
     crew.spins = True
