@@ -10,8 +10,9 @@ between cores and their caches -- from stage to stage; a crew keeps task k on it
 Each hand-off (a stage's start, a thread's end, a signal such as the slab step's "my even work is done") is
 a counter in a small CPU array, stored with release order by a one-thread Warp kernel and awaited by another
 that spins on it with acquire order -- both native code, run without the GIL -- for at most ``SPIN`` turns
-before the waiter blocks on a ``threading.Event`` the signaller also sets; a wait inside a stage that spins out
-stops the crew's spinning for ``BACKOFF`` stages (the cores are likely shared with other work).  A blocked thread is woken by the
+before the waiter blocks on a ``threading.Event`` the signaller also sets; when waits inside a stage spin out
+often, the crew stops spinning for ``BACKOFF`` stages (the cores are likely shared with other work).  The
+kernels are host code (their snippets compile to nothing for CUDA, where a crew never runs).  A blocked thread is woken by the
 kernel's scheduler, ~30 us on this project's 2-core VM; a spinning one sees the store within a few hundred
 nanoseconds (``benchmarks/handoff.py``: a round trip 2.6-3.7 us spinning against ~62 us by events).  Waiters
 spin only while the crew has no more threads than the process has cores (``Crew.spins``); else they block at
