@@ -79,14 +79,13 @@ def read_liggghts_data(path):
 
 def bed_order(x, order):
     """The bed's numbering: "lattice" / "file" (as given), "random" (a fixed random permutation, seed 0: a bed
-    built through the API in an arbitrary order) or "morton" / "cells" (broadphase.spatial_order)."""
+    built through the API in an arbitrary order) or "morton" / "cells" (broadphase.library_order)."""
     if order in ("lattice", "file"):
         return x
     if order == "random":  # the same bed, particles numbered at random: every gather out of spatial order
         return x[np.random.default_rng(0).permutation(len(x))]
-    from dem_warp.broadphase import spatial_order
-    from dem_warp.broadphase import default_slab_width
-    return x[spatial_order(x, 2.0 * R, order, layer=default_slab_width(R))]  # (as the library numbers a bed)
+    from dem_warp.broadphase import library_order
+    return x[library_order(x, R, order)]  # (as the library numbers a bed)
 
 
 def build(n, device, bonds, graph=None, slot_major=None, threads=None, order="lattice", bed=None):
@@ -198,7 +197,7 @@ def main(argv=None):
                     default=["lattice"],
                     help="particle numbering: lattice / file (as built or read: z fastest for the lattice), random "
                          "(the same bed numbered at random: a bed built through the API in an arbitrary order), "
-                         "morton / cells (broadphase.spatial_order); both: lattice and random")
+                         "morton / cells (broadphase.library_order); both: lattice and random")
     ap.add_argument("--numbering", choices=["given", "cells", "morton", "layers"],
                     help="ModelBuilder.finalize's order (default: finalize's own); given: the solver's rows are "
                          "the bed's numbering (--order), so the numberings themselves are compared")

@@ -1,5 +1,5 @@
 """Particle numbering against step speed on a real bed: the order a bed was filled in against the cell
-order of broadphase.spatial_order and a random permutation, the same particles, bonds formed afresh in each
+order of broadphase.library_order and a random permutation, the same particles, bonds formed afresh in each
 numbering.
 
     python benchmarks/bench_order.py --bed prepared/soil-vibration-study-depth300mm-settled-KEY.nc \
@@ -19,8 +19,7 @@ import warp as wp
 
 from bench_bed import time_blocks
 from dem_warp import checkpoint
-from dem_warp.broadphase import spatial_order
-from dem_warp.broadphase import default_slab_width
+from dem_warp.broadphase import library_order
 from dem_warp.factory import build_model
 from dem_warp.scene import load_scene
 from dem_warp.scenebuild import scene_bond_params
@@ -62,7 +61,7 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", nargs="+", default=["0"], help="Solver(threads=...) values; 0 the serial step")
     ap.add_argument("--orders", nargs="+", default=["file", "cells", "morton"],
-                    help="file (the bed's own), cells / morton (broadphase.spatial_order), shuffled (a random permutation)")
+                    help="file (the bed's own), cells / morton (broadphase.library_order), shuffled (a random permutation)")
     a = ap.parse_args(argv)
     wp.init()
     cfg = load_scene(a.scene)
@@ -78,7 +77,7 @@ def main(argv=None):
         elif o == "shuffled":  # a bed built through the API in an arbitrary order (issue 39)
             order = np.random.default_rng(0).permutation(len(x))
         else:
-            order = spatial_order(x, 2.0 * float(r.max()), o, layer=default_slab_width(float(r.max())))
+            order = library_order(x, float(r.max()), o)
         gap = neighbour_gap(x, order, r)
         for t in a.threads:
             th = None if t == "0" else (t if t == "auto" else int(t))

@@ -260,6 +260,13 @@ def default_slab_width(radius_max: float) -> float:
     return SLAB_MARGIN * (2.0 + DEFAULT_SKIN) * float(radius_max)
 
 
+def library_order(x, radius_max: float, curve: str):
+    """The library's numbering of points ``x`` [m], shape [N, 3], of particles of radius at most ``radius_max``
+    [m] (finalize's, prepare's, the benchmarks'): spatial_order by cells of 2 R_max, the slowest axis in layers
+    of default_slab_width(R_max)."""
+    return spatial_order(x, 2.0 * float(radius_max), curve, layer=default_slab_width(radius_max))
+
+
 def spatial_order(x, cell_size: float, curve: str = "cells", layer: float | None = None):
     """A numbering of points ``x`` [m], shape [N, 3], that keeps neighbours close in memory: the
     permutation [N] (new index -> old index) that sorts them by the cell of ``cell_size`` [m] they lie in.
@@ -268,7 +275,7 @@ def spatial_order(x, cell_size: float, curve: str = "cells", layer: float | None
     and the shortest fastest; "morton", the cells along a Z-order curve; "layers", the layers across the
     longest axis in turn (as "cells"), each layer's cells along a 2-D Z-order curve.  ``layer`` [m] (default
     ``cell_size``): for "cells" and "layers", the thickness of the layers along the slowest axis, from the
-    points' lowest position -- default_slab_width, as the library's numberings take it, makes each
+    points' lowest position -- default_slab_width, as the library's numberings take it (library_order), makes each
     slab of the threaded CPU step (contacts.slabs: layers of that width from the lowest position, across the
     axis its numbering runs along) one run of consecutive indices.  The sort is stable: points of one cell
     keep their relative order, so the numbering is a function of x alone.  Done on the host (numpy)."""

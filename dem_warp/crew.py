@@ -14,7 +14,8 @@ before the waiter blocks on a ``threading.Event`` the signaller also sets; when 
 often, the crew stops spinning for ``BACKOFF`` stages (the cores are likely shared with other work).  The
 kernels are host code (their snippets compile to nothing for CUDA, where a crew never runs).  A blocked thread is woken by the
 kernel's scheduler, ~30 us on this project's 2-core VM; a spinning one sees the store within a few hundred
-nanoseconds (``benchmarks/handoff.py``: a round trip 2.6-3.7 us spinning against ~62 us by events).  Waiters
+nanoseconds (``benchmarks/handoff.py``, in the slab step: a worker starts 5-6 us after its go against 33-42
+us by events).  Waiters
 spin only while the crew has no more threads than the process has cores (``Crew.spins``); else they block at
 once, so an oversubscribed crew never spins against the thread it waits for.
 
@@ -136,7 +137,6 @@ class Crew:
         # slots (_SLOTS, then): GO[k], DONE[k] (k < n), SIG[i] (i < signals), each worker's next stage (its go
         # target)
         self._go, self._done, self._sig = _SLOTS, _SLOTS + n, _SLOTS + 2 * n
-        self._stage_slot, self._spin_slot, self._backoff_slot = STAGE_AT, SPIN_AT, BACKOFF_AT
         spin, no_linger, linger = SPIN_AT, NO_LINGER_AT, LINGER_AT
         self._mine = _SLOTS + 2 * n + self.signals
         self._flags = wp.zeros(self._mine + n, dtype=wp.int64, device="cpu")
@@ -146,15 +146,14 @@ class Crew:
         rec = lambda kernel, *a: wp.launch(kernel, 1, inputs=[self._flags, *a], device="cpu", record_cmd=True)
         # main: go to worker k (from the stage number) and its end awaited; a worker: its go awaited (its target
         # in its own slot), its end then the next go in one call; signal i given and awaited
-        self._go_to = replays([rec(store_kernel, self._go + k, self._stage_slot) for k in range(n)])
-        self._await_done = replays([rec(spin_kernel, self._done + k, self._stage_slot, spin, no_linger)
+        self._go_to = replays([rec(store_kernel, self._go + k, STAGE_AT) for k in range(n)])
+        self._await_done = replays([rec(spin_kernel, self._done + k, STAGE_AT, spin, no_linger)
                                     for k in range(n)])
         self._await_go = replays([rec(spin_kernel, self._go + k, self._mine + k, spin, linger) for k in range(n)])
-        self._end = replays([rec(store_kernel, self._done + k, self._stage_slot) for k in range(n)])
-        self._end_await_go = replays([rec(store_spin_kernel, self._done + k, self._stage_slot, self._go + k,
+        self._end_await_go = replays([rec(store_spin_kernel, self._done + k, STAGE_AT, self._go + k,
                                           self._mine + k, spin, linger) for k in range(n)])
-        self._give = replays([rec(store_kernel, self._sig + i, self._stage_slot) for i in range(self.signals)])
-        self._await_sig = replays([rec(spin_kernel, self._sig + i, self._stage_slot, spin, linger)
+        self._give = replays([rec(store_kernel, self._sig + i, STAGE_AT) for i in range(self.signals)])
+        self._await_sig = replays([rec(spin_kernel, self._sig + i, STAGE_AT, spin, linger)
                                    for i in range(self.signals)])
         self._go_ev = [threading.Event() for _ in range(n)]
         self._done_ev = [threading.Event() for _ in range(n)]
@@ -176,8 +175,8 @@ class Crew:
     @spins.setter
     def spins(self, on: bool):
         self._wanted = bool(on)
-        self._view[self._spin_slot] = SPIN if on else 0
-        self._view[self._backoff_slot] = 0
+        self._view[SPIN_AT] = SPIN if on else 0
+        self._view[BACKOFF_AT] = 0
 
     def fan_out(self, task, n: int):
         """task(0), ..., task(n - 1) at once (n <= size): 0 on the calling thread, k on worker k (the other
@@ -195,10 +194,10 @@ class Crew:
             self._done_ev[k].clear()
         self._stage += 1
         view = self._view
-        view[self._stage_slot] = self._stage  # (read by the workers after their go: the store orders it)
-        if self._wanted and not view[self._spin_slot] and self._stage >= view[self._backoff_slot]:
-            view[self._spin_slot] = SPIN  # (the backoff over)
-        first = self._view[self._spin_slot] != 0  # the events before the stores while waiters spin (_until)
+        view[STAGE_AT] = self._stage  # (read by the workers after their go: the store orders it)
+        if self._wanted and not view[SPIN_AT] and self._stage >= view[BACKOFF_AT]:
+            view[SPIN_AT] = SPIN  # (the backoff over)
+        first = self._view[SPIN_AT] != 0  # the events before the stores while waiters spin (_until)
         for k in range(1, self.size):
             if first:
                 self._go_ev[k].set()
@@ -217,7 +216,7 @@ class Crew:
 
     def signal(self, i: int):
         """Inside a task: signal ``i`` of this stage is given (its waiters go on)."""
-        if self._view[self._spin_slot]:  # (the event first while waiters spin: _until)
+        if self._view[SPIN_AT]:  # (the event first while waiters spin: _until)
             self._sig_ev[i].set()
             self._give[i]()
         else:
@@ -271,7 +270,7 @@ class _Shared:
 
 def _work(crew, state: _Shared, k: int):
     try:
-        view, go, mine, spin = crew._view, crew._go + k, crew._mine + k, crew._spin_slot
+        view, go, mine, spin = crew._view, crew._go + k, crew._mine + k, SPIN_AT
         await_go, end_await_go, go_ev, done_ev = crew._await_go[k], crew._end_await_go[k], crew._go_ev[k], crew._done_ev[k]
         stage = 1
         view[mine] = stage

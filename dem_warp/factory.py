@@ -10,7 +10,7 @@ soil depth; every run of that depth starts from it.  Steps:
    speed falls below ``velocity_threshold`` or ``settle_time`` has passed;
 3. strike off every particle whose top lies above the fill height;
    renumber the rest along a curve through their cells (``prepare.order``, default "cells",
-   broadphase.spatial_order), so that neighbours lie close in memory;
+   broadphase.library_order), so that neighbours lie close in memory;
 4. relax for ``relax_time`` at the run's dt, then form bonds between all
    pairs within the contact radius, clear all motion (the "0-moment") and
    save positions, contact history and bonds.  A scene that differs from a
@@ -36,7 +36,7 @@ import numpy as np
 import warp as wp
 
 from . import checkpoint
-from .broadphase import default_slab_width, spatial_order
+from .broadphase import library_order
 from .model import ModelBuilder
 from .scene import BONDED_RELAX_DAMPING, SceneConfig
 from .scenebuild import add_materials, add_walls, box_distance, cylinder_distance_x, scene_bond_params
@@ -584,7 +584,7 @@ def _relax_stage(cfg: SceneConfig, device, progress, log, threads):
         arrays, settled, v_rms = _settle_stage(cfg, device, stage, progress, log, threads)
     xk, rk, vk = (np.asarray(arrays[k], np.float64) for k in ("x", "radius", "v"))
     if cfg.prepare.order != "fill":  # neighbours close in memory (cache, L2): renumber before anything refers to ids
-        perm = spatial_order(xk, 2.0 * float(rk.max()), cfg.prepare.order, layer=default_slab_width(float(rk.max())))
+        perm = library_order(xk, float(rk.max()), cfg.prepare.order)
         xk, rk, vk = xk[perm], rk[perm], vk[perm]
         if "bond_pairs" in arrays:
             arrays = _renumbered_bonds(arrays, perm)

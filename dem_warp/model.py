@@ -13,7 +13,7 @@ neighbour list is dem_warp.contacts (Contacts), the bonds dem_warp.bonds (Bonds)
 Everything is SI.  Warp arrays live on ``model.device``.
 
 The particle numbering: ``finalize`` renumbers the particles so that neighbours lie close in memory (its
-``order``, default "cells": broadphase.spatial_order, as prepare.order numbers a scene's beds), because the
+``order``, default "cells": broadphase.library_order, as prepare.order numbers a scene's beds), because the
 step runs up to 2.6x slower on a bed numbered at random (BENCHMARKS.md, 'The peer's settled bed, its
 numberings, and the solver numbering a bed itself').  The solver's arrays -- State's
 fields, Model's per-particle arrays, the neighbour list, the bonds -- are in that numbering: row k is the
@@ -31,7 +31,7 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
-from .broadphase import default_slab_width, spatial_order
+from .broadphase import library_order
 from .errors import ConfigError, check_range
 from .laws.normal import PairParams
 from .materials import Interaction, Material, MaterialTable, rayleigh_time_step
@@ -44,7 +44,7 @@ PARTICLE_ORDERS = ("cells", "morton", "layers", "given")
 def particle_numbering(x, radius, order: str) -> np.ndarray:
     """The solver's numbering of particles at ``x`` [m], shape [N, 3], radii ``radius`` [m], shape [N]: the
     permutation [N] (solver row -> caller id).  "given": the identity; "morton" / "cells" / "layers": by the cell of
-    2 max(radius) each lies in (broadphase.spatial_order; "cells" and "layers" in layers of
+    2 max(radius) each lies in (broadphase.library_order; "cells" and "layers" in layers of
     broadphase.default_slab_width along their slowest axis: the threaded step's slabs at the default skin), the
     points of one cell by position (x, then y, then z), so that the numbering is a function of the positions
     alone, whatever order they were given in (tests/test_numbering.py)."""
@@ -54,9 +54,7 @@ def particle_numbering(x, radius, order: str) -> np.ndarray:
     if order == "given" or len(x) < 2:
         return np.arange(len(x), dtype=np.int64)
     by_position = np.lexsort((x[:, 2], x[:, 1], x[:, 0]))
-    r_max = float(np.max(radius))
-    return by_position[spatial_order(x[by_position], 2.0 * r_max, order,
-                                     layer=default_slab_width(r_max))].astype(np.int64)
+    return by_position[library_order(x[by_position], float(np.max(radius)), order)].astype(np.int64)
 
 
 @dataclass
@@ -194,7 +192,7 @@ class ModelBuilder:
         """The Model on ``device``, its particles renumbered as ``order`` says (particle_numbering: "cells",
         the default -- the cells row by row, the longest axis slowest, so that the threaded CPU step's slabs are
         index ranges; the fastest on the CPU at 25 k-500 k and level with the others on CUDA (BENCHMARKS.md,
-        'Particle numbering') --, "morton", "layers" (broadphase.spatial_order), or "given" to keep the ids
+        'Particle numbering') --, "morton", "layers" (broadphase.library_order), or "given" to keep the ids
         add_particles returned as the solver's rows);
         Model.particle_id maps the solver's rows back to those ids."""
         return Model(self, device, order=order)

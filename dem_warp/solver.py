@@ -182,7 +182,7 @@ class Solver:
 
     def step(self, state: State, contacts: Contacts, bonds: Bonds | None = None):
         """Advance ``state`` by one dt, in place (one host synchronisation: the rebuild check)."""
-        b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+        b = self._bonds_or_empty(bonds)
         self._launch_step(state, contacts, b, self._no_halt)
         state.step_count += 1
         wp.capture_if(contacts.rebuild_flag, on_true=lambda: self.rebuild(state, contacts))
@@ -204,7 +204,7 @@ class Solver:
         steps = int(steps)
         if not self.graph or steps < 1:
             if self.slab_step is not None and steps > 0:  # the threaded step: its plan looked up once a build
-                b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+                b = self._bonds_or_empty(bonds)
                 self.slab_step.advance(self, state, contacts, b, steps, self._no_halt, self._steps_dev,
                                        rebuild=lambda: self.rebuild(state, contacts))
                 return
@@ -242,7 +242,7 @@ class Solver:
             self.rebuild(state, contacts)  # eager: grows the capacity (the graphs are captured again)
 
     def _graph(self, state, contacts, bonds, steps):
-        b = bonds if bonds is not None and bonds.count > 0 else self._no_bonds
+        b = self._bonds_or_empty(bonds)
         c = contacts
         if c.spare.capacity != c.list.capacity:
             c.spare = c.empty_spare(c.list.capacity)
@@ -270,6 +270,10 @@ class Solver:
             return None
         self._graphs[steps] = (key, cap.graph)
         return cap.graph
+
+    def _bonds_or_empty(self, bonds):
+        """``bonds``, or the solver's empty set where there are none (the step's kernels take a set always)."""
+        return bonds if bonds is not None and bonds.count > 0 else self._no_bonds
 
     def _launch_step(self, state: State, contacts: Contacts, b: Bonds, halt):
         """One step's launches by the Solver's strategy (serial_step.SerialStep or threaded.SlabStep)."""

@@ -297,12 +297,12 @@ def test_sigterm_ends_the_settles_block_and_saves(tmp_path, monkeypatch):
 
 
 def test_prepare_numbers_the_bed_along_its_cells(tmp_path):
-    """prepare.order = "cells" (the default) or "morton" renumbers the struck-off bed (broadphase.spatial_order)
+    """prepare.order = "cells" (the default) or "morton" renumbers the struck-off bed (broadphase.library_order)
     before the relaxation and the bonding: the 0-moment positions are the settled stage's in that order, moved
     only by the relaxation (far less than a radius), and "fill" keeps the stage's own order.  Same particles,
     same bonds up to the numbering (the relaxation's float sums run in another order: the last bits may
     differ).  (This small bed's fill lattice is already in cell order; Morton's is another.)"""
-    from dem_warp.broadphase import spatial_order
+    from dem_warp.broadphase import library_order
     from dem_warp.factory import settled_path
     beds = {}
     assert tiny(tmp_path, []).prepare.order == "cells"
@@ -313,8 +313,7 @@ def test_prepare_numbers_the_bed_along_its_cells(tmp_path):
     assert tiny(tmp_path, ["prepare.order=fill"]).settle_key() == cfg.settle_key()  # one settled stage for all
     stage, _ = checkpoint.load(settled_path(cfg))
     xs, rs = np.asarray(stage["x"], float), np.asarray(stage["radius"], float)
-    from dem_warp.broadphase import default_slab_width  # (the cells' slowest axis in layers of the default slabs)
-    perms = {o: spatial_order(xs, 2.0 * rs.max(), o, layer=default_slab_width(rs.max())) for o in ("cells", "morton")}
+    perms = {o: library_order(xs, rs.max(), o) for o in ("cells", "morton")}  # (cells: layers of the default slabs)
     assert not np.array_equal(perms["morton"], np.arange(len(xs)))
     r = cfg.soil.radius
     for order, p in (("fill", np.arange(len(xs))), *perms.items()):
